@@ -1,0 +1,1 @@
+"""Identification: joint logs in and out, signal conditioning, regressors, CasADi fits."""

@@ -1,0 +1,45 @@
+#!/usr/bin/env python3
+"""Identification and MFCS control pipeline for a direct-drive arm: the command line.
+
+Each sub-command is one step of the pipeline and reads and writes the files between the
+steps (logs, model.json, controller.json, run logs). Each lives in ``cli/<step>.py``,
+which only parses, calls the library and prints; the work is in ``robot/``, ``sim/``,
+``ident/``, ``control/`` and ``viz/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from errors import PipelineError
+
+#: The steps, in pipeline order (module names in ``cli/``).
+STEPS: tuple[str, ...] = ("simulate",)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pipeline.py", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="STEP", title="steps")
+    for step in STEPS:
+        importlib.import_module(f"cli.{step}").register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except PipelineError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
