@@ -1,0 +1,1 @@
+"""The plant simulator: plants, stick-slip integration, the sampled loop, excitation."""
