@@ -193,8 +193,9 @@ class TrajectoryTracker:
 
     ``u = u_ff(q_d, dq_d, ddq_d) + Kp (q_d - q) + Kd (dq_d - dq_hat)`` with the model
     feedforward of eq. 15 (without ``g``, which eq. 16 cancels) and ``dq_hat`` the backward
-    difference of the measured angles. Gains give a closed-loop bandwidth of ``bandwidth``
-    rad/s on the diagonal inertia at ``q0``.
+    difference of the measured angles through a first-order low-pass at ``3 bandwidth``
+    (a raw difference of potentiometer angles would put their noise into the input).
+    Gains give a closed-loop bandwidth of ``bandwidth`` rad/s on the diagonal inertia at ``q0``.
     """
 
     plant: Plant
@@ -205,16 +206,21 @@ class TrajectoryTracker:
 
     def reset(self, q0: np.ndarray) -> None:
         Ts = self.sample_period
-        w = self.bandwidth or min(20.0, 0.15 / Ts)  # keep w Ts small: the loop is sampled
+        w = self.bandwidth or min(10.0, 0.15 / Ts)  # keep w Ts small: the loop is sampled
         m = np.diag(self.plant.mass_matrix(self.trajectory.q0))
         D = self.plant.input_gain
         self.kp = m * w**2 / D
         self.kd = np.maximum(2 * self.damping_ratio * m * w - self.plant.viscous, 0.0) / D
         self._q_prev = np.asarray(q0, float).copy()
+        self._dq_hat = np.zeros_like(self._q_prev)
+        self._alpha = Ts / (Ts + 1.0 / (3.0 * w))
 
     def step(self, k: int, t: float, q_meas: np.ndarray) -> np.ndarray:
         qd, dqd, ddqd = self.trajectory.sample(t)
-        dq_hat = (q_meas - self._q_prev) / self.sample_period if k > 0 else np.zeros_like(q_meas)
+        if k > 0:
+            raw = (q_meas - self._q_prev) / self.sample_period
+            self._dq_hat = self._dq_hat + self._alpha * (raw - self._dq_hat)
+        dq_hat = self._dq_hat
         self._q_prev = q_meas.copy()
         p = self.plant
         tau_ff = p.inverse_dynamics(qd, dqd, ddqd) - p.gravity(qd)

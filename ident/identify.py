@@ -1,0 +1,238 @@
+"""``identify``: joint logs -> the compact eq. 19 model and the rigid-body model -> model.json.
+
+The library call behind ``python pipeline.py identify``::
+
+    from ident.identify import IdentifyRequest, identify
+    result = identify(IdentifyRequest(logs=("excitation.parquet",), urdf="urdf/dd_arm.urdf",
+                                      validate="held_out.parquet"))
+    result.model_file.compact.viscous        # the nominal K of eq. 20
+    result.validation.verdict                # "pass" or "fail", with result.validation.reasons
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from errors import ConfigError
+from ident.compact_fit import CompactFit, default_terms_path, fit_compact, read_terms
+from ident.conditioning import Conditioning, Equations, condition
+from ident.log import JointLog
+from ident.log_files import read_log
+from ident.model_file import ModelFile
+from ident.regressor import regressor
+from ident.rigid_fit import RigidFit, fit_rigid, robot_with
+from ident.validation import Validation, validate
+from robot.model import RobotModel, load_robot
+
+
+@dataclass(frozen=True)
+class IdentifyRequest:
+    """What to identify (the flags of ``pipeline.py identify``).
+
+    Attributes:
+        logs: log files (any format of :mod:`ident.log_files`).
+        urdf: the arm's URDF (its inertials are the CAD prior; its actuator file gives ``D``).
+        validate: a held-out log to score on (else the training data, flagged).
+        input_kind: what the logs' input is when they do not say (``torque``/``voltage``).
+        terms: configuration-terms file of the compact model (default: ``<urdf>.compact.json``
+            beside the URDF if it exists, else none).
+        conditioning: filtering, velocity source, hold, stiction threshold.
+        offset: identify a constant torque offset per joint.
+        consistent: run the physically consistent stage (IPOPT).
+        method: ``least-squares`` (the only one so far).
+    """
+
+    logs: tuple[str, ...]
+    urdf: str
+    validate: str | None = None
+    input_kind: str | None = None
+    terms: str | None = None
+    conditioning: Conditioning = field(default_factory=Conditioning)
+    offset: bool = False
+    consistent: bool = True
+    method: str = "least-squares"
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    """Everything ``identify`` found (``model_file`` is what ``model.json`` holds)."""
+
+    model_file: ModelFile
+    robot: RobotModel
+    identified: RobotModel
+    compact: CompactFit
+    rigid: RigidFit
+    validation: Validation
+    train: list[Equations]
+    check: Equations
+    truth: dict[str, Any] | None
+
+
+def _input_gain(robot: RobotModel, log: JointLog, source: str) -> np.ndarray:
+    """``D`` that turns this log's input into torque."""
+    kind = log.input_kind
+    if kind == "torque":
+        return np.ones(robot.n)
+    if robot.actuators.input_kind != "voltage":
+        raise ConfigError(f"{source}: the log's input is voltage but {robot.name} has no voltage-to-torque "
+                          f"constants (add {robot.name}.actuators.json with input_gain beside the URDF)")
+    return robot.actuators.input_gain
+
+
+def _load(path: str, robot: RobotModel, input_kind: str | None) -> JointLog:
+    log = read_log(path, robot.joint_names, input_kind=input_kind)
+    if log.input is None:
+        raise ConfigError(f"{path}: the log has no input column (tau1.. or v1..)")
+    return log
+
+
+def inertia_rel_std(fit: RigidFit, robot: RobotModel, samples: int = 20, seed: int = 0) -> float:
+    """Median relative 1-sigma uncertainty of the diagonal of ``Jo + M(q)`` (propagated from
+    the base parameters' covariance, on random configurations)."""
+    rng = np.random.default_rng(seed)
+    n = robot.n
+    lo, hi = np.maximum(robot.lower_limits, -np.pi), np.minimum(robot.upper_limits, np.pi)
+    rel = []
+    for q in rng.uniform(lo, hi, size=(samples, n)):
+        # column j of M: regressor at (q, 0, e_j) minus at (q, 0, 0), in base coordinates
+        Y = regressor(robot, fit.layout, np.tile(q, (n + 1, 1)), np.zeros((n + 1, n)),
+                      np.vstack([np.eye(n), np.zeros((1, n))]))[..., fit.base.independent]
+        for j in range(n):
+            row = Y[j, j] - Y[n, j]
+            value = row @ fit.beta
+            rel.append(np.sqrt(row @ fit.ls.cov @ row) / max(abs(value), 1e-12))
+    return float(np.median(rel))
+
+
+def truth_comparison(fit: RigidFit, robot: RobotModel, identified: RobotModel, truth: dict[str, Any],
+                     samples: int = 50, seed: int = 1) -> dict[str, Any]:
+    """Errors against a simulator's true parameters (the log's ``metadata["truth"]``)."""
+    if "inertial_parameters" not in truth:
+        return {}
+    true_robot = robot.copy()
+    import pinocchio as pin
+
+    params = np.asarray(truth["inertial_parameters"], float)
+    for j in range(1, true_robot.model.njoints):
+        true_robot.model.inertias[j] = pin.Inertia.FromDynamicParameters(params[10 * (j - 1):10 * j])
+    layout = fit.layout
+    theta_true = np.concatenate([params] + [np.asarray(truth[k], float) for k in ("armature", "viscous", "coulomb")
+                                            if k in layout.blocks] +
+                                ([np.zeros(robot.n)] if "offset" in layout.blocks else []))
+    beta_true = fit.base.of(theta_true)
+    significant = np.abs(beta_true) > 1e-4
+
+    def rel(beta):
+        return np.abs(beta - beta_true)[significant] / np.abs(beta_true[significant])
+
+    true_robot = true_robot.with_actuators(replace(true_robot.actuators, armature=np.asarray(truth["armature"])))
+    rng = np.random.default_rng(seed)
+    lo, hi = np.maximum(robot.lower_limits, -np.pi), np.minimum(robot.upper_limits, np.pi)
+    m_err, g_err = [], []
+    for q in rng.uniform(lo, hi, size=(samples, robot.n)):
+        Mt, Mi = true_robot.mass_matrix(q), identified.mass_matrix(q)
+        m_err.append(np.linalg.norm(Mi - Mt) / np.linalg.norm(Mt))
+        gt, gi = true_robot.gravity(q), identified.gravity(q)
+        g_err.append(np.linalg.norm(gi - gt) / max(np.linalg.norm(gt), 1e-3))
+    friction = {}
+    for kind in ("viscous", "coulomb"):
+        sl = layout.blocks[kind]
+        friction[kind] = (np.abs(fit.theta[sl] - theta_true[sl]) / np.maximum(np.abs(theta_true[sl]), 1e-12)).tolist()
+    return {
+        "base_median_rel_error_ls": float(np.median(rel(fit.beta))),
+        "base_median_rel_error_consistent": float(np.median(rel(fit.beta_consistent))),
+        "base_max_rel_error_ls": float(np.max(rel(fit.beta))),
+        "base_parameters_compared": int(significant.sum()),
+        "friction_rel_error": friction,
+        "mass_matrix_median_rel_error": float(np.median(m_err)),
+        "gravity_median_rel_error": float(np.median(g_err)),
+        "note": "relative errors over base parameters whose true value exceeds 1e-4 in magnitude",
+    }
+
+
+def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None] | None = None) -> IdentificationResult:
+    """Run the identification (see the module docstring); ``progress(stage, done, total)``."""
+    if not request.logs:
+        raise ConfigError("identify needs at least one log")
+    if request.method != "least-squares":
+        raise ConfigError(f"unknown method {request.method!r}; available: least-squares")
+    robot = load_robot(request.urdf)
+    logs = [_load(p, robot, request.input_kind) for p in request.logs]
+    kinds = {log.input_kind for log in logs}
+    if len(kinds) > 1:
+        raise ConfigError(f"the logs mix input kinds {sorted(kinds)}; identify torque and voltage logs separately")
+    gains = [_input_gain(robot, log, p) for log, p in zip(logs, request.logs)]
+    train = [condition(log, request.conditioning, p) for log, p in zip(logs, request.logs)]
+    check_log = _load(request.validate, robot, request.input_kind) if request.validate else None
+    if check_log is not None and check_log.input_kind not in kinds:
+        raise ConfigError(f"{request.validate}: validation log input is {check_log.input_kind}, the training "
+                          f"logs' is {kinds.pop()}")
+    check = condition(check_log, request.conditioning, request.validate) if check_log is not None else train[0]
+
+    terms_path = request.terms or (str(default_terms_path(robot.urdf_path))
+                                   if default_terms_path(robot.urdf_path).is_file() else None)
+    terms = read_terms(terms_path, robot.joint_names) if terms_path else {}
+    input_kind = logs[0].input_kind
+    compact = fit_compact(train, terms, robot.joint_names, input_kind)
+
+    total = sum(eq.q.shape[0] for eq in train)
+    done = [0]
+
+    def step(k: int) -> None:
+        done[0] += k
+        if progress:
+            progress("regressor", done[0], total)
+
+    rigid = fit_rigid(robot, train, gains[0], offset=request.offset, consistent=request.consistent, progress=step)
+    identified = robot_with(robot, rigid.layout, rigid.theta)
+
+    from ident.inertial_parameters import consistency_report
+
+    violations = consistency_report(rigid.theta[rigid.layout.blocks["inertial"]], robot.body_names())
+    act_ok = all(np.all(rigid.theta[rigid.layout.blocks[k]] >= -1e-12) for k in ("armature", "viscous", "coulomb"))
+    consistent = not violations.violations and act_ok
+    val = validate(robot, rigid.layout, rigid.theta, compact.model, check, gains[0], rigid.base.names,
+                   rigid.beta, rigid.ls.std, rigid.ls.condition, consistent, held_out=check_log is not None)
+
+    truth_meta = logs[0].metadata.get("truth")
+    truth = truth_comparison(rigid, robot, identified, truth_meta) if truth_meta and truth_meta.get("plant") == "urdf" \
+        and truth_meta.get("joint_names") == list(robot.joint_names) else None
+    std = identified.actuators
+    lay = rigid.layout
+    rigid_section = {
+        "standard": {
+            "inertial_parameters": rigid.theta[lay.blocks["inertial"]].tolist(),
+            "order": "pinocchio: m, m cx, m cy, m cz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz per body (joint frame)",
+            "body_names": robot.body_names(),
+            "armature": std.armature.tolist(), "viscous": std.viscous.tolist(), "coulomb": std.coulomb.tolist(),
+            "offset": (rigid.theta[lay.blocks["offset"]].tolist() if "offset" in lay.blocks else [0.0] * robot.n),
+            "input_gain": robot.actuators.input_gain.tolist(), "input_limit": robot.actuators.input_limit.tolist(),
+        },
+        "base_parameters": {"names": list(rigid.base.names), "values": rigid.beta.tolist(),
+                            "std": rigid.ls.std.tolist(), "consistent_values": rigid.beta_consistent.tolist()},
+        "physically_consistent": consistent,
+        "consistent_cost_ratio": rigid.consistent_cost,
+        "ipopt": rigid.ipopt,
+        "condition_number": rigid.ls.condition,
+        "inertia_rel_std": inertia_rel_std(rigid, robot),
+        "log_weights": rigid.weights.tolist(),
+        "unidentifiable": list(rigid.unidentifiable),
+    }
+    val_dict = val.to_dict()
+    if truth:
+        val_dict["truth"] = truth
+    model_file = ModelFile(
+        input_kind=input_kind, joint_names=robot.joint_names, compact=compact.model,
+        nominal_K=np.maximum(compact.model.viscous, 1e-9), urdf=str(robot.urdf_path), rigid_body=rigid_section,
+        validation=val_dict,
+        source={"method": request.method, "logs": list(request.logs), "validate": request.validate,
+                "urdf": str(robot.urdf_path), "terms": terms_path,
+                "conditioning": {**request.conditioning.to_dict(),
+                                 "cutoff_used_hz": [eq.cutoff_hz for eq in train],
+                                 "velocity_source": [eq.velocity_source for eq in train]},
+                "equations": [int(eq.mask.sum()) for eq in train]})
+    return IdentificationResult(model_file, robot, identified, compact, rigid, val, train, check, truth)

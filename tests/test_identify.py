@@ -1,0 +1,172 @@
+"""Identification recovers known parameters from the simulator's logs, and says when it cannot."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from errors import ConfigError
+from ident.compact_fit import fit_compact, read_terms
+from ident.conditioning import Conditioning, condition
+from ident.identify import IdentifyRequest, identify, truth_comparison
+from ident.log_files import write_log
+from ident.model_file import read_model_file
+from ident.rigid_fit import fit_rigid, robot_with
+from ident.validation import errors, predict_rigid
+from robot import load_robot
+from sim.excitation import FourierTrajectory, random_fourier_trajectory
+from sim.simulate import SimulateRequest, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+URDF = str(ROOT / "urdf" / "dd_arm.urdf")
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """Simulated logs of the paper's arm (module-wide: simulating is the slow part)."""
+    d = tmp_path_factory.mktemp("logs")
+    spec = {
+        "clean_1k": SimulateRequest(duration=30.0, rate=1000.0, seed=1),
+        "held_out": SimulateRequest(duration=20.0, rate=1000.0, seed=2),
+        "noisy_held_out": SimulateRequest(duration=20.0, rate=1000.0, noise=True, velocity=False, seed=2),
+        "noisy_16ms": SimulateRequest(duration=60.0, rate=62.5, noise=True, velocity=False, seed=1),
+        "noisy_1k": SimulateRequest(duration=30.0, rate=1000.0, noise=True, velocity=False, seed=1),
+        "eq19_16ms": SimulateRequest(plant="eq19", duration=40.0, rate=62.5, seed=1),
+    }
+    out = {}
+    for name, req in spec.items():
+        log, _ = simulate(req)
+        path = d / f"{name}.parquet"
+        write_log(log, path)
+        out[name] = (path, log)
+    return out
+
+
+def rigid_truth(log, conditioning=Conditioning()):
+    robot = load_robot(URDF)
+    fit = fit_rigid(robot, [condition(log, conditioning)], robot.actuators.input_gain)
+    return fit, truth_comparison(fit, robot, robot_with(robot, fit.layout, fit.theta), log.metadata["truth"])
+
+
+def test_clean_1khz_log_recovers_base_parameters_and_friction(logs):
+    _, log = logs["clean_1k"]
+    fit, truth = rigid_truth(log)
+    assert truth["base_median_rel_error_ls"] < 0.01
+    assert truth["base_median_rel_error_consistent"] < 0.01
+    assert max(truth["friction_rel_error"]["viscous"]) < 0.03
+    assert max(truth["friction_rel_error"]["coulomb"]) < 0.03
+    assert truth["mass_matrix_median_rel_error"] < 0.01 and truth["gravity_median_rel_error"] < 0.01
+    assert fit.ipopt["success"] and fit.consistent_cost < 1.001
+
+
+def test_noisy_logs_recover_the_dynamics_within_a_few_percent(logs):
+    for name, limit in (("noisy_1k", 0.03), ("noisy_16ms", 0.05)):
+        _, log = logs[name]
+        assert log.dq is None
+        _, truth = rigid_truth(log)
+        assert truth["base_median_rel_error_consistent"] < limit, (name, truth)
+        assert truth["mass_matrix_median_rel_error"] < limit and truth["gravity_median_rel_error"] < limit
+        assert max(truth["friction_rel_error"]["viscous"]) < 0.03
+
+
+def test_zero_order_hold_handling_removes_the_inertia_bias(logs):
+    """At 16 ms, pairing u_k with the state at t_k inflates the inertias; midpoints do not."""
+    _, log = logs["eq19_16ms"]
+    terms = read_terms(ROOT / "urdf" / "dd_arm.compact.json", log.joint_names)
+    true_inertia = np.array(log.metadata["truth"]["compact"]["inertia"])
+    fits = {hold: fit_compact([condition(log, Conditioning(hold=hold))], terms, log.joint_names, "voltage").model
+            for hold in ("zoh", "sample")}
+    err = {h: np.abs(m.inertia[:2] - true_inertia[:2]) / true_inertia[:2] for h, m in fits.items()}
+    assert np.all(err["zoh"] < 0.01)
+    assert np.all(err["sample"] > 2 * err["zoh"]) and np.all(fits["sample"].inertia[:2] > true_inertia[:2])
+    np.testing.assert_allclose(fits["zoh"].viscous, log.metadata["truth"]["compact"]["viscous"], rtol=0.01)
+    np.testing.assert_allclose(fits["zoh"].coulomb, log.metadata["truth"]["compact"]["coulomb"], rtol=0.03)
+
+
+def test_filtering_matters_on_noisy_angles(logs):
+    _, log = logs["noisy_16ms"]
+    _, filtered = rigid_truth(log)
+    _, raw = rigid_truth(log, Conditioning(cutoff_hz=0.0))
+    assert raw["mass_matrix_median_rel_error"] > 3 * filtered["mass_matrix_median_rel_error"]
+
+
+def test_leaving_out_stuck_samples_improves_coulomb_friction(logs):
+    _, log = logs["noisy_16ms"]
+    _, kept = rigid_truth(log, Conditioning(min_speed=0.0))
+    _, dropped = rigid_truth(log)
+    assert dropped["base_median_rel_error_ls"] < kept["base_median_rel_error_ls"]
+
+
+def test_identified_model_predicts_held_out_torque_nearly_as_well_as_the_truth(logs):
+    """On noisy held-out data, against the true parameters through the same pipeline: within
+    5 % summed over the joints (each joint normalised by its own error), 20 % per joint."""
+    path, _ = logs["noisy_1k"]
+    held, held_log = logs["noisy_held_out"]
+    result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF, validate=str(held)))
+    assert result.validation.verdict == "pass" and result.validation.on == "held-out"
+    robot, eq = result.robot, result.check
+    truth = held_log.metadata["truth"]
+    theta_true = np.concatenate([truth["inertial_parameters"], truth["armature"], truth["viscous"], truth["coulomb"]])
+    tau = eq.u_lowpass * robot.actuators.input_gain
+    rmse_true, _ = errors(predict_rigid(robot, result.rigid.layout, theta_true, eq), tau, eq.mask)
+    ratio = result.validation.rmse / rmse_true
+    assert np.mean(ratio) <= 1.05 and np.all(ratio <= 1.2), ratio
+
+
+def test_a_log_that_does_not_move_a_joint_names_what_cannot_be_identified(tmp_path):
+    robot = load_robot(URDF)
+    traj = random_fourier_trajectory(robot.home, harmonics=4, period=5.0, seed=0)
+    a, b = traj.a.copy(), traj.b.copy()
+    a[2] = b[2] = 0.0  # joint 3 never moves
+    frozen = FourierTrajectory(traj.q0, a * 0.3, b * 0.3, traj.base_frequency, traj.ramp)
+    path = tmp_path / "frozen.json"
+    path.write_text(json.dumps(frozen.to_dict()))
+    log, _ = simulate(SimulateRequest(duration=10.0, rate=250.0, trajectory=str(path)))
+    with pytest.raises(ConfigError, match="unidentifiable combinations: .*joint3"):
+        fit_rigid(robot, [condition(log)], robot.actuators.input_gain)
+    with pytest.raises(ConfigError, match="joint 'joint3': only 0 moving samples"):
+        fit_compact([condition(log)], {}, robot.joint_names, "voltage")
+
+
+def test_noisier_log_gets_the_smaller_weight(logs):
+    robot = load_robot(URDF)
+    eqs = [condition(logs["clean_1k"][1]), condition(logs["noisy_1k"][1])]
+    fit = fit_rigid(robot, eqs, robot.actuators.input_gain, consistent=False)
+    assert np.all(fit.weights[0] > fit.weights[1])
+
+
+def test_cli_writes_model_json_urdf_and_report(logs, tmp_path):
+    path, _ = logs["clean_1k"]
+    held, _ = logs["held_out"]
+    out = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "identify", str(path), "--urdf", URDF,
+                          "--validate", str(held), "-o", str(tmp_path / "model.json"),
+                          "--urdf-out", str(tmp_path / "arm_id.urdf"), "--report", str(tmp_path / "report")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "verdict: PASS" in out.stdout
+    model = read_model_file(tmp_path / "model.json")
+    assert model.source["method"] == "least-squares"
+    np.testing.assert_allclose(model.nominal_K, [15.5, 15.5, 20.0], rtol=0.03)
+    identified = model.rigid_robot()  # built from the exported URDF + the standard parameters
+    exported = load_robot(tmp_path / "arm_id.urdf")
+    truth = load_robot(URDF)
+    for q in np.random.default_rng(0).uniform(-1, 1, size=(20, 3)):
+        np.testing.assert_allclose(exported.mass_matrix(q), identified.mass_matrix(q), atol=1e-9)
+        np.testing.assert_allclose(exported.mass_matrix(q), truth.mass_matrix(q), rtol=0.01, atol=1e-4)
+        np.testing.assert_allclose(exported.gravity(q), truth.gravity(q), rtol=0.02, atol=2e-3)
+    verdict = json.loads((tmp_path / "report" / "verdict.json").read_text())
+    assert verdict["verdict"] == "pass" and verdict["physically_consistent"]
+    assert (tmp_path / "report" / "prediction.png").stat().st_size > 10_000
+
+
+def test_cli_refuses_bad_input_clearly(tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "identify", str(tmp_path / "none.csv"),
+                          "--urdf", URDF, "-o", str(tmp_path / "m.json")], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2 and "none.csv" in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "m.json").exists()
