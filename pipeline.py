@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from errors import PipelineError
 
 #: The steps, in pipeline order (module names in ``cli/``).
-STEPS: tuple[str, ...] = ("simulate", "identify")
+STEPS: tuple[str, ...] = ("simulate", "identify", "review")
 
 
 def build_parser() -> argparse.ArgumentParser:
