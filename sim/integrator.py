@@ -81,15 +81,6 @@ def friction_modes(plant: Plant, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
     return stuck, direction
 
 
-def _acceleration(plant: Plant, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
-                  stuck: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    net = tau - plant.viscous * dq - plant.coulomb * direction
-    if not stuck.any():
-        return plant.free_acceleration(q, dq, net)
-    M = plant.mass_matrix(q)
-    return _reduced_acceleration(M, net - plant.bias(q, dq), ~stuck)
-
-
 def step(plant: Plant, state: PlantState, u: np.ndarray, dt: float) -> PlantState:
     """Advance ``state`` by ``dt`` s under the input ``u`` (input units, held constant).
 
@@ -97,21 +88,33 @@ def step(plant: Plant, state: PlantState, u: np.ndarray, dt: float) -> PlantStat
     """
     tau = plant.input_gain * u
     stuck, direction = friction_modes(plant, state.q, state.dq, tau, state.stuck.copy())
-    q, dq = state.q, np.where(stuck, 0.0, state.dq)
+    q = state.q
+    drive = tau - plant.coulomb * direction  # fixed over the step: the modes are
+    viscous = plant.viscous
+    if stuck.any():
+        dq = np.where(stuck, 0.0, state.dq)
+        free = ~stuck
 
-    def f(qs: np.ndarray, dqs: np.ndarray) -> np.ndarray:
-        return _acceleration(plant, qs, dqs, tau, stuck, direction)
+        def f(qs: np.ndarray, dqs: np.ndarray) -> np.ndarray:
+            return _reduced_acceleration(plant.mass_matrix(qs), drive - viscous * dqs - plant.bias(qs, dqs), free)
+    else:
+        dq = state.dq
+
+        def f(qs: np.ndarray, dqs: np.ndarray) -> np.ndarray:
+            return plant.free_acceleration(qs, dqs, drive - viscous * dqs)
 
     # classical RK4 on (q, dq) with the modes fixed
+    h = 0.5 * dt
     a1 = f(q, dq)
-    v2 = dq + 0.5 * dt * a1
-    a2 = f(q + 0.5 * dt * dq, v2)
-    v3 = dq + 0.5 * dt * a2
-    a3 = f(q + 0.5 * dt * v2, v3)
+    v2 = dq + h * a1
+    a2 = f(q + h * dq, v2)
+    v3 = dq + h * a2
+    a3 = f(q + h * v2, v3)
     v4 = dq + dt * a3
     a4 = f(q + dt * v3, v4)
-    q_new = q + dt / 6.0 * (dq + 2.0 * v2 + 2.0 * v3 + v4)
-    dq_new = dq + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    sixth = dt / 6.0
+    q_new = q + sixth * (dq + 2.0 * (v2 + v3) + v4)
+    dq_new = dq + sixth * (a1 + 2.0 * (a2 + a3) + a4)
 
     # a sliding joint whose velocity reached zero comes to rest; the next step decides
     has_friction = plant.static_coulomb > 0
