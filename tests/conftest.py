@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
+import os
+
+# Multi-threaded BLAS stalls on these small matrices (a 576 x 52 SVD took 0.7 s instead of
+# 1.5 ms on a 2-core machine); one thread is faster for everything this project does.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 import pytest

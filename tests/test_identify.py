@@ -24,6 +24,8 @@ from sim.simulate import SimulateRequest, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 URDF = str(ROOT / "urdf" / "dd_arm.urdf")
+#: the arm's designed excitation (``pipeline.py excite --urdf urdf/dd_arm.urdf -o urdf/dd_arm.excitation.json``)
+EXCITATION = str(ROOT / "urdf" / "dd_arm.excitation.json")
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +36,11 @@ def logs(tmp_path_factory):
         "clean_1k": SimulateRequest(duration=30.0, rate=1000.0, seed=1),
         "held_out": SimulateRequest(duration=20.0, rate=1000.0, seed=2),
         "noisy_held_out": SimulateRequest(duration=20.0, rate=1000.0, noise=True, velocity=False, seed=2),
-        "noisy_16ms": SimulateRequest(duration=60.0, rate=62.5, noise=True, velocity=False, seed=1),
-        "noisy_1k": SimulateRequest(duration=30.0, rate=1000.0, noise=True, velocity=False, seed=1),
+        "noisy_16ms": SimulateRequest(duration=60.0, rate=62.5, noise=True, velocity=False, seed=0,
+                                      trajectory=EXCITATION),
+        "noisy_16ms_random": SimulateRequest(duration=60.0, rate=62.5, noise=True, velocity=False, seed=0),
+        "noisy_1k": SimulateRequest(duration=30.0, rate=1000.0, noise=True, velocity=False, seed=1,
+                                    trajectory=EXCITATION),
         "eq19_16ms": SimulateRequest(plant="eq19", duration=40.0, rate=62.5, seed=1),
     }
     out = {}
@@ -64,8 +69,8 @@ def test_clean_1khz_log_recovers_base_parameters_and_friction(logs):
     assert fit.ipopt["success"] and fit.consistent_cost < 1.001
 
 
-def test_noisy_logs_recover_the_dynamics_within_a_few_percent(logs):
-    for name, limit in (("noisy_1k", 0.03), ("noisy_16ms", 0.05)):
+def test_noisy_angle_only_logs_recover_the_dynamics_within_3_percent(logs):
+    for name, limit in (("noisy_1k", 0.03), ("noisy_16ms", 0.03)):
         _, log = logs[name]
         assert log.dq is None
         _, truth = rigid_truth(log)
@@ -88,6 +93,12 @@ def test_zero_order_hold_handling_removes_the_inertia_bias(logs):
     np.testing.assert_allclose(fits["zoh"].coulomb, log.metadata["truth"]["compact"]["coulomb"], rtol=0.03)
 
 
+def test_designed_excitation_beats_a_random_one_at_16ms(logs):
+    _, designed = rigid_truth(logs["noisy_16ms"][1])
+    _, random = rigid_truth(logs["noisy_16ms_random"][1])
+    assert designed["base_median_rel_error_ls"] < 0.5 * random["base_median_rel_error_ls"]
+
+
 def test_filtering_matters_on_noisy_angles(logs):
     _, log = logs["noisy_16ms"]
     _, filtered = rigid_truth(log)
@@ -96,10 +107,12 @@ def test_filtering_matters_on_noisy_angles(logs):
 
 
 def test_leaving_out_stuck_samples_improves_coulomb_friction(logs):
-    _, log = logs["noisy_16ms"]
+    """At rest friction is whatever holds the joint, not F sgn(0) = 0: keeping those samples biases F."""
+    _, log = logs["clean_1k"]
     _, kept = rigid_truth(log, Conditioning(min_speed=0.0))
     _, dropped = rigid_truth(log)
-    assert dropped["base_median_rel_error_ls"] < kept["base_median_rel_error_ls"]
+    assert max(dropped["friction_rel_error"]["coulomb"]) < 0.2 * max(kept["friction_rel_error"]["coulomb"])
+    assert dropped["base_median_rel_error_ls"] < 0.5 * kept["base_median_rel_error_ls"]
 
 
 def test_identified_model_predicts_held_out_torque_nearly_as_well_as_the_truth(logs):
