@@ -1,4 +1,5 @@
-"""Atomic output: a file is either complete or absent, and user data is never overwritten.
+"""Project files: atomic output (a file is either complete or absent, user data is never
+overwritten) and the one reader of the project's JSON documents.
 
 Every writer in the project goes through :func:`atomic_path`: it hands out a temporary path
 beside the target (same file system, so the final ``os.replace`` is atomic), and moves the
@@ -8,13 +9,14 @@ result into place only when the block finished without error.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from errors import OutputExistsError
+from errors import ConfigError, OutputExistsError
 
 
 def check_writable(path: str | os.PathLike, overwrite: bool = False) -> Path:
@@ -64,3 +66,22 @@ def write_text_atomic(path: str | os.PathLike, text: str, overwrite: bool = Fals
     with atomic_path(path, overwrite) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return Path(path)
+
+
+def read_json(path: str | os.PathLike, what: str, missing_hint: str = "") -> dict:
+    """Read a JSON document of the project (``what``: "model file", "trajectory", ...).
+
+    Raises:
+        ConfigError: the file is missing (with ``missing_hint``: how to make one), unreadable,
+            not JSON, or not a JSON object.
+    """
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{p}: no such {what}" + (f"; {missing_hint}" if missing_hint else "")) from exc
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read the {what} ({exc})") from exc
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{p}: {what} must be a JSON object, found {type(doc).__name__}")
+    return doc

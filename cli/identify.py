@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
 
 HELP = "fit the compact eq. 19 model and a physically consistent rigid-body model to logs -> model.json"
 

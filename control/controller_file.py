@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import scipy.signal as sig
 
-from atomic_io import write_text_atomic
+from atomic_io import read_json, write_text_atomic
 from control.design import Design
 from control.discrete import discrete_controller
 from control.runtime import MFCSController, MFCSParams, TaskParams
@@ -184,12 +184,7 @@ def read_controller_file(path: str | Path) -> ControllerFile:
         ConfigError: missing, unreadable, wrong schema, or missing fields.
     """
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: no such controller file; write one with `pipeline.py synthesize`") from exc
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the controller file ({exc})") from exc
+    doc = read_json(path, "controller file", "write one with `pipeline.py synthesize`")
     if doc.get("schema") != CONTROLLER_SCHEMA:
         raise ConfigError(f"{path}: 'schema' must be {CONTROLLER_SCHEMA!r}, found {doc.get('schema')!r}")
     cf = ControllerFile(doc)

@@ -186,7 +186,6 @@ class Evaluation:
         return not any(self.failures)
 
     def to_dict(self, names: tuple[str, ...], criteria: dict[str, Any]) -> dict[str, Any]:
-        lst = lambda x: None if x is None else [float(v) for v in x]  # noqa: E731
         per_joint = {}
         for i, name in enumerate(names):
             per_joint[name] = {

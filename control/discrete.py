@@ -388,7 +388,6 @@ def simulate_linear(cl: ClosedLoopSS, z0: np.ndarray, w: np.ndarray) -> tuple[np
         ``(q, v)``: (K, N, n) true angles and computed inputs at each sample.
     """
     K = w.shape[0]
-    n = cl.C_q.shape[0]
     N, nz = z0.shape
     wt = np.ascontiguousarray(np.swapaxes(w, 0, 1))                  # (N, K, 4n)
     Bw = np.swapaxes(wt @ np.swapaxes(cl.B, -1, -2), 0, 1)            # (K, N, nz)

@@ -12,13 +12,13 @@ standard deviations are those of the unconstrained least squares at the same dat
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from atomic_io import read_json
 from errors import ConfigError
 from ident.conditioning import Equations
 from ident.least_squares import RFactor, combine, solve
@@ -27,10 +27,7 @@ from robot.compact import CompactModel, ConfigTerm, evaluate_expressions
 
 def read_terms(path: str | Path, joint_names: tuple[str, ...]) -> dict[str, list[str]]:
     """Read a configuration-terms file: ``{"terms": {"joint1": ["sin(q2)", ...], ...}}``."""
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the configuration terms ({exc})") from exc
+    doc = read_json(path, "configuration terms")
     terms = doc.get("terms", doc)
     unknown = sorted(set(terms) - set(joint_names))
     if unknown:

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from atomic_io import write_text_atomic
+from atomic_io import read_json, write_text_atomic
 from errors import ConfigError
 from robot.actuators import Actuators
 from robot.compact import PAPER_EQ20_K, CompactModel, paper_eq19
@@ -135,12 +135,7 @@ class ModelFile:
 def read_model_file(path: str | Path) -> ModelFile:
     """Read and check ``model.json``."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: no such model file; write one with `pipeline.py identify`") from exc
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the model file ({exc})") from exc
+    doc = read_json(path, "model file", "write one with `pipeline.py identify`")
     return ModelFile.from_dict(doc, str(path))
 
 

@@ -8,13 +8,13 @@ torque-driven robot: ``D = 1``, no armature, input limit from the URDF's effort 
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from atomic_io import read_json
 from errors import ConfigError
 
 ACTUATORS_SCHEMA = "actuators/1"
@@ -91,10 +91,7 @@ def load_actuators(path: str | Path | None, joint_names: tuple[str, ...], viscou
         return Actuators(tuple(joint_names), np.zeros(n), np.asarray(viscous, float).copy(),
                          np.asarray(coulomb, float).copy(), np.ones(n), limit, "torque")
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the actuator file ({exc})") from exc
+    doc = read_json(path, "actuator file")
     if doc.get("schema") != ACTUATORS_SCHEMA:
         raise ConfigError(f"{path}: 'schema' must be '{ACTUATORS_SCHEMA}', found {doc.get('schema')!r}")
     joints = doc.get("joints", {})

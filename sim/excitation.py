@@ -11,13 +11,13 @@ over ``ramp`` seconds, so the arm starts at rest at ``q0``. It is stored as JSON
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from atomic_io import read_json
 from errors import ConfigError
 from sim.plant import Plant
 
@@ -105,11 +105,7 @@ class FourierTrajectory:
 
     @classmethod
     def load(cls, path: str | Path) -> "FourierTrajectory":
-        try:
-            doc = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ConfigError(f"{path}: cannot read the trajectory ({exc})") from exc
-        return cls.from_dict(doc)
+        return cls.from_dict(read_json(path, "trajectory", "write one with `pipeline.py excite`"))
 
 
 @dataclass(frozen=True)
