@@ -12,7 +12,6 @@ The library call behind ``python pipeline.py identify``::
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
