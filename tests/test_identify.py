@@ -115,20 +115,21 @@ def test_leaving_out_stuck_samples_improves_coulomb_friction(logs):
     assert dropped["base_median_rel_error_ls"] < 0.5 * kept["base_median_rel_error_ls"]
 
 
-def test_identified_model_predicts_held_out_torque_nearly_as_well_as_the_truth(logs):
-    """On noisy held-out data, against the true parameters through the same pipeline: within
-    5 % summed over the joints (each joint normalised by its own error), 20 % per joint."""
+def test_identified_model_predicts_held_out_torque_as_well_as_the_truth(logs):
+    """On noisy held-out data, per joint no worse than 1.05 times the true parameters through
+    the same pipeline (against the logged input; within 10 % against its low-passed version)."""
     path, _ = logs["noisy_1k"]
     held, held_log = logs["noisy_held_out"]
     result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF, validate=str(held)))
     assert result.validation.verdict == "pass" and result.validation.on == "held-out"
-    robot, eq = result.robot, result.check
+    robot, eq, layout = result.robot, result.check, result.rigid.layout
     truth = held_log.metadata["truth"]
     theta_true = np.concatenate([truth["inertial_parameters"], truth["armature"], truth["viscous"], truth["coulomb"]])
-    tau = eq.u_lowpass * robot.actuators.input_gain
-    rmse_true, _ = errors(predict_rigid(robot, result.rigid.layout, theta_true, eq), tau, eq.mask)
-    ratio = result.validation.rmse / rmse_true
-    assert np.mean(ratio) <= 1.05 and np.all(ratio <= 1.2), ratio
+    gain = robot.actuators.input_gain
+    for measured, limit in ((eq.u, 1.05), (eq.u_lowpass, 1.10)):
+        rmse_true, _ = errors(predict_rigid(robot, layout, theta_true, eq), measured * gain, eq.mask)
+        rmse_fit, _ = errors(predict_rigid(robot, layout, result.rigid.theta, eq), measured * gain, eq.mask)
+        assert np.all(rmse_fit <= limit * rmse_true), rmse_fit / rmse_true
 
 
 def test_a_log_that_does_not_move_a_joint_names_what_cannot_be_identified(tmp_path):
