@@ -1,9 +1,10 @@
 """Visual review in Meshcat: the arm, its logged motion, the desired and actual tool paths.
 
-Example:
-    >>> from viz import load_review, write_review_html          # doctest: +SKIP
-    >>> review = load_review("runs/track.parquet")              # doctest: +SKIP
-    >>> write_review_html(review, "runs/review.html")           # doctest: +SKIP
+Example::
+
+    from viz import load_review, write_review_html
+    review = load_review("runs/track.parquet")
+    write_review_html(review, "runs/review.html")
 """
 
 from viz.live import LiveViewer, ViewerError, signals_as_interrupt, wait_forever
