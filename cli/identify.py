@@ -26,7 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="rad/s; slower samples are left out of a joint's equations (stiction)")
     p.add_argument("--offset", action="store_true", help="identify a constant torque offset per joint")
     p.add_argument("--no-consistent", action="store_true", help="skip the physically consistent IPOPT stage")
-    p.add_argument("--method", default="least-squares", choices=("least-squares",), help="estimation method")
+    p.add_argument("--method", default="least-squares", choices=("least-squares", "output-error"),
+                   help="estimation method: inverse-dynamics least squares (default), or output error "
+                        "(CasADi multiple shooting on the angles, for slow angle-only logs; slower)")
     p.add_argument("-o", "--output", required=True, help="model.json to write")
     p.add_argument("--urdf-out", default=None, help="also write the identified URDF (and its actuator file)")
     p.add_argument("--report", default=None, metavar="DIR", help="write plots and verdict.json into DIR")

@@ -42,7 +42,8 @@ class IdentifyRequest:
         conditioning: filtering, velocity source, hold, stiction threshold.
         offset: identify a constant torque offset per joint.
         consistent: run the physically consistent stage (IPOPT).
-        method: ``least-squares`` (the only one so far).
+        method: ``least-squares`` (default) or ``output-error`` (the least-squares estimate
+            refined by simulating the model over the logged inputs, :mod:`ident.output_error`).
     """
 
     logs: tuple[str, ...]
@@ -157,8 +158,8 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
     """Run the identification (see the module docstring); ``progress(stage, done, total)``."""
     if not request.logs:
         raise ConfigError("identify needs at least one log")
-    if request.method != "least-squares":
-        raise ConfigError(f"unknown method {request.method!r}; available: least-squares")
+    if request.method not in ("least-squares", "output-error"):
+        raise ConfigError(f"unknown method {request.method!r}; available: least-squares, output-error")
     robot = load_robot(request.urdf)
     logs = [_load(p, robot, request.input_kind) for p in request.logs]
     kinds = {log.input_kind for log in logs}
@@ -187,6 +188,15 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
             progress("regressor", done[0], total)
 
     rigid = fit_rigid(robot, train, gains[0], offset=request.offset, consistent=request.consistent, progress=step)
+    output_error: dict[str, Any] = {}
+    if request.method == "output-error":
+        # starts from the least-squares estimates; replaces them (validation scores the result)
+        from ident.output_error import identify_output_error
+
+        oe_rigid = identify_output_error(robot, logs, rigid, form="rigid", input_gain=gains[0])
+        oe_compact = identify_output_error(robot, logs, compact, form="compact")
+        rigid, compact = replace(rigid, theta=oe_rigid.theta), replace(compact, model=oe_compact.compact)
+        output_error = {"rigid": oe_rigid.to_dict(), "compact": oe_compact.to_dict()}
     identified = robot_with(robot, rigid.layout, rigid.theta)
 
     from ident.inertial_parameters import consistency_report
@@ -233,5 +243,5 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
                 "conditioning": {**request.conditioning.to_dict(),
                                  "cutoff_used_hz": [eq.cutoff_hz for eq in train],
                                  "velocity_source": [eq.velocity_source for eq in train]},
-                "equations": [int(eq.mask.sum()) for eq in train]})
+                "equations": [int(eq.mask.sum()) for eq in train], "output_error": output_error})
     return IdentificationResult(model_file, robot, identified, compact, rigid, val, train, check, truth)

@@ -184,3 +184,15 @@ def test_cli_refuses_bad_input_clearly(tmp_path):
                          text=True, timeout=120)
     assert out.returncode == 2 and "none.csv" in out.stderr and "Traceback" not in out.stderr
     assert not (tmp_path / "m.json").exists()
+
+
+def test_output_error_method_is_recorded_in_model_json(tmp_path):
+    log, _ = simulate(SimulateRequest(duration=20.0, rate=62.5, noise=True, velocity=False, seed=5,
+                                      trajectory=EXCITATION))
+    path = tmp_path / "log.parquet"
+    write_log(log, path)
+    result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF, method="output-error"))
+    source = result.model_file.source
+    assert source["method"] == "output-error"
+    assert set(source["output_error"]) == {"rigid", "compact"}
+    assert result.truth["mass_matrix_median_rel_error"] < 0.05

@@ -1,0 +1,509 @@
+"""Output-error identification: simulate the model under the logged, held inputs and match
+the measured angles (issue 7).
+
+The least-squares fit of :mod:`ident.rigid_fit` / :mod:`ident.compact_fit` writes the
+dynamics on angles differentiated twice; at 16 ms with potentiometer noise that is where it
+loses its accuracy. Here nothing is differentiated: the parameters are those for which the
+model, driven by the logged input held over each sample (zero-order hold), reproduces the
+measured angles::
+
+    min_{p, x}  sum_k || q_k(x) - y_k ||^2
+    s.t.        x_{k+1} = Phi(x_k, u_k, p)      (every sample of every window)
+
+with ``x = (q, dq)`` and ``Phi`` a fixed-step RK4 over one sample period (``substeps`` steps
+inside it) of
+
+* ``form="rigid"``: eq. 15, ``(Jo + M(q)) ddq + h + g + K dq + F tanh(dq / eps) = D u`` with
+  the rigid-body base parameters ``beta`` (:mod:`ident.base_parameters`) as unknowns, the
+  dynamics written symbolically by :mod:`ident.casadi_dynamics` (the same model as
+  Pinocchio's ``aba``, tested);
+* ``form="compact"``: eq. 19, ``A ddq + B dq + c(q) + C tanh(dq / eps) = u``.
+
+This is *full multiple shooting*: every sample is a shooting node, so the problem stays well
+conditioned however long the windows are (an unstable or stiff model never has to be
+integrated over more than one sample), IPOPT sees exact sparse derivatives from CasADi, and
+the logs are cut into windows (each with its own free initial state) so a gap, a log
+boundary or a long recording costs nothing special. The warm start is the least-squares
+estimate (parameters) and the smoothed measured angles (states).
+
+Closed loop: the model is driven by the *applied* input, which the feedback computed from
+past measurements only; the residual at sample ``k`` is the sensor noise at ``k``, which no
+earlier input has seen, so feedback does not bias the estimate (a test shows it on the
+simulator's closed-loop logs).
+
+Coulomb friction is ``F tanh(dq / eps)`` inside the NLP (``friction_smoothing = eps``, rad/s):
+smooth for IPOPT, steep enough that its effect on the estimates is small (tested by
+changing ``eps``). Standard deviations come from the constrained Gauss-Newton covariance at
+the optimum: the parameter block of the inverse KKT matrix ``[[C'C, G'], [G, 0]]`` (``G`` the
+Jacobian of the shooting constraints), times the residual variance.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from errors import ConfigError
+from ident.casadi_dynamics import SymbolicArm, compact_config_torque
+from ident.conditioning import _lowpass, auto_cutoff, sample_period
+from ident.log import JointLog
+from robot.compact import CompactModel, ConfigTerm
+from robot.model import RobotModel
+
+#: rad; the objective is ``sum (residual / ANGLE_SCALE)^2`` (a potentiometer count's order).
+ANGLE_SCALE = 1e-3
+
+
+class ExcitationWarning(UserWarning):
+    """The log determines some parameters poorly (relative standard deviation > 0.5)."""
+
+
+@dataclass(frozen=True)
+class OutputErrorResult:
+    """What :func:`identify_output_error` found.
+
+    Attributes:
+        form: ``"rigid"`` or ``"compact"``.
+        names: (np,) parameter names (base-parameter names, or ``joint1.inertia``...).
+        values: (np,) the estimate.
+        std: (np,) 1-sigma standard deviations (Gauss-Newton covariance at the optimum).
+        start: (np,) the warm start (least-squares estimate).
+        cov: (np, np) covariance of ``values``.
+        theta: (p,) rigid form: full parameter set (layout order), the start's set moved
+            along the base map onto ``values``; None for the compact form.
+        compact: compact form: the fitted :class:`CompactModel` (``std`` filled); else None.
+        rms: (n,) rad, angle residual per joint at the optimum.
+        rms_start: (n,) rad, the same for the warm start (one-sample-ahead, same NLP).
+        ipopt: IPOPT status, iterations, success.
+        windows: (log index, first sample, sample count) per window.
+        friction_smoothing: the ``eps`` (rad/s) of ``tanh(dq / eps)``.
+        substeps: RK4 steps per sample period.
+        seconds: wall time of the fit.
+        weak: parameters the data determine poorly (relative std > 0.5).
+    """
+
+    form: str
+    names: tuple[str, ...]
+    values: np.ndarray
+    std: np.ndarray
+    start: np.ndarray
+    cov: np.ndarray
+    theta: np.ndarray | None
+    compact: CompactModel | None
+    rms: np.ndarray
+    rms_start: np.ndarray
+    ipopt: dict[str, Any]
+    windows: list[tuple[int, int, int]]
+    friction_smoothing: float
+    substeps: int
+    seconds: float
+    weak: tuple[str, ...] = field(default_factory=tuple)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready summary (for ``model.json``'s ``source`` / ``output_error`` section)."""
+        return {"form": self.form, "names": list(self.names), "values": self.values.tolist(),
+                "std": self.std.tolist(), "start": self.start.tolist(), "rms_rad": self.rms.tolist(),
+                "ipopt": self.ipopt, "windows": [list(w) for w in self.windows],
+                "friction_smoothing": self.friction_smoothing, "substeps": self.substeps,
+                "seconds": self.seconds, "weak": list(self.weak)}
+
+
+# ----------------------------------------------------------------------------- models
+@dataclass
+class _Model:
+    """A parametrised ``ddq = accel(q, dq, u, p)`` and how its parameters are reported."""
+
+    names: tuple[str, ...]
+    start: np.ndarray
+    scale: np.ndarray
+    lower: np.ndarray
+    accel: Callable[[Any, Any, Any, Any], Any]
+
+
+def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: float) -> _Model:
+    """Eq. 15 in the base parameters ``beta`` of the least-squares fit ``start`` (a RigidFit)."""
+    layout, base = start.layout, start.base
+    arm = SymbolicArm(robot.model)
+    n = robot.n
+    K = np.asarray(base.K, float)
+    theta0 = np.asarray(start.theta, float)
+    beta_theta0 = K @ theta0
+    lift = np.linalg.pinv(K)
+    beta0 = np.asarray(start.beta, float).copy()
+    names = tuple(base.names)
+    lower = np.full(beta0.size, -np.inf)
+    for k, name in enumerate(names):
+        # a base parameter that is one friction/armature coefficient alone is >= 0
+        if "+" not in name and name.split(".")[-1] in ("viscous", "coulomb", "armature"):
+            lower[k] = 0.0
+            beta0[k] = max(beta0[k], 1e-6)
+    std = np.asarray(getattr(start.ls, "std", np.zeros_like(beta0)), float)
+    scale = np.maximum(np.maximum(np.abs(beta0), 3 * std), 1e-3 * max(np.abs(beta0).max(), 1e-9))
+    inertial, arma = layout.blocks["inertial"], layout.blocks["armature"]
+    visc, coul = layout.blocks["viscous"], layout.blocks["coulomb"]
+    off = layout.blocks.get("offset")
+    D = ca.DM(np.asarray(input_gain, float))
+
+    def accel(q, dq, u, beta):
+        theta = ca.DM(theta0) + ca.mtimes(ca.DM(lift), beta - ca.DM(beta_theta0))
+        tau = D * u - theta[visc] * dq - theta[coul] * ca.tanh(dq / eps)
+        if off is not None:
+            tau = tau - theta[off]
+        return arm.forward_dynamics(q, dq, tau, theta[inertial], theta[arma])
+
+    return _Model(names, beta0, scale, lower, accel)
+
+
+def _compact_model(model: CompactModel, eps: float) -> _Model:
+    """Eq. 19 in ``[A_i, B_i, C_i for each joint] + [term weights]`` (input units)."""
+    n = model.n
+    names = [f"{j}.{k}" for j in model.joint_names for k in ("inertia", "viscous", "coulomb")]
+    names += [f"{model.joint_names[t.joint]}.w[{t.expr}]" for t in model.terms]
+    start = np.concatenate([np.column_stack([model.inertia, model.viscous, model.coulomb]).ravel(),
+                            [t.weight for t in model.terms]])
+    lower = np.concatenate([np.tile([1e-6, 0.0, 0.0], n), np.full(len(model.terms), -np.inf)])
+    start = np.maximum(start, np.where(np.isfinite(lower), lower, -np.inf))
+    start[0:3 * n:3] = np.maximum(start[0:3 * n:3], 1e-3)  # a positive inertia to integrate
+    big = max(np.abs(start).max(), 1e-9)
+    scale = np.maximum(np.abs(start), 1e-2 * big)
+    terms = model.terms
+
+    def accel(q, dq, u, p):
+        A, B, C = p[0:3 * n:3], p[1:3 * n:3], p[2:3 * n:3]
+        c = compact_config_torque([(t.joint, t.expr, p[3 * n + k]) for k, t in enumerate(terms)], n, q) \
+            if terms else ca.DM.zeros(n)
+        return (u - B * dq - C * ca.tanh(dq / eps) - c) / A
+
+    return _Model(tuple(names), start, scale, lower, accel)
+
+
+# ------------------------------------------------------------------------------- NLP
+def _step_function(m: _Model, n: int, Ts: float, substeps: int) -> ca.Function:
+    """``Phi(x, u, delta)``: one sample period of RK4 under a held ``u``; ``p = p0 + s delta``."""
+    x = ca.SX.sym("x", 2 * n)
+    u = ca.SX.sym("u", n)
+    delta = ca.SX.sym("delta", m.start.size)
+    p = ca.DM(m.start) + ca.DM(m.scale) * delta
+    q_sym, dq_sym = ca.SX.sym("q", n), ca.SX.sym("dq", n)
+    acc = ca.Function("acc", [q_sym, dq_sym, u, delta], [m.accel(q_sym, dq_sym, u, p)])
+    h = Ts / substeps
+
+    def f(z):
+        return ca.vertcat(z[n:], acc(z[:n], z[n:], u, delta))
+
+    z = x
+    for _ in range(substeps):
+        k1 = f(z)
+        k2 = f(z + 0.5 * h * k1)
+        k3 = f(z + 0.5 * h * k2)
+        k4 = f(z + h * k3)
+        z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("Phi", [x, u, delta], [z])
+
+
+def _step_jacobian(step: ca.Function, n: int, npar: int) -> ca.Function:
+    """``(x, u, delta) -> (Phi, dPhi/dx, dPhi/ddelta)``, symbolic (SX) once per problem."""
+    x, u, d = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n), ca.SX.sym("d", npar)
+    z = step(x, u, d)
+    return ca.Function("Phi_jac", [x, u, d], [z, ca.densify(ca.jacobian(z, x)), ca.densify(ca.jacobian(z, d))])
+
+
+def _windows(logs: Sequence[JointLog], window: float | None, min_samples: int) -> list[tuple[int, int, int]]:
+    out = []
+    for a, log in enumerate(logs):
+        N = log.n_samples
+        Ts = float(np.median(np.diff(log.t)))
+        L = N if not window else max(int(round(window / Ts)), min_samples)
+        starts = list(range(0, N, L))
+        if len(starts) > 1 and N - starts[-1] < max(min_samples, L // 2):
+            starts.pop()  # a short tail joins the window before it
+        for k, s in enumerate(starts):
+            stop = starts[k + 1] if k + 1 < len(starts) else N
+            out.append((a, s, stop - s))
+    return out
+
+
+def _initial_states(log: JointLog, Ts: float) -> np.ndarray:
+    """(N, 2n) smoothed measured angles and their derivative: the states' warm start."""
+    from scipy.interpolate import make_interp_spline
+
+    fs = 1.0 / Ts
+    q = _lowpass(log.q, fs, auto_cutoff(log.q, fs)) if log.n_samples > 64 else log.q.copy()
+    dq = make_interp_spline(log.t - log.t[0], q, k=3).derivative(1)(log.t - log.t[0])
+    if log.dq is not None:
+        dq = _lowpass(log.dq, fs, auto_cutoff(log.q, fs)) if log.n_samples > 64 else log.dq
+    return np.hstack([q, dq])
+
+
+def _check_logs(logs: Sequence[JointLog], n: int, n_params: int) -> list[float]:
+    if not logs:
+        raise ConfigError("output-error identification needs at least one log")
+    periods = []
+    for a, log in enumerate(logs):
+        src = log.metadata.get("path", f"log {a + 1}")
+        if log.input is None:
+            raise ConfigError(f"{src}: the log has no input column (tau1.. or v1..)")
+        if log.n_joints != n:
+            raise ConfigError(f"{src}: {log.n_joints} joints, the model has {n}")
+        hold = log.metadata.get("input_hold", "zoh")
+        if hold != "zoh":
+            raise ConfigError(f"{src}: input_hold is {hold!r}; output error assumes a zero-order hold")
+        periods.append(sample_period(log, src))
+    samples = sum(log.n_samples for log in logs)
+    need = max(10 * n_params, int(np.ceil(2.0 / min(periods))))
+    if samples < need:
+        raise ConfigError(f"the logs hold {samples} samples; output-error identification of {n_params} "
+                          f"parameters needs at least {need} (and 2 s of motion): record a longer log")
+    ptp = np.max([np.ptp(log.q, axis=0) for log in logs], axis=0)
+    still = [i + 1 for i in range(n) if ptp[i] < 0.02]
+    if still:
+        raise ConfigError(f"joints {still} move less than 0.02 rad in every log: the log does not excite them; "
+                          f"record a richer motion (pipeline.py excite)")
+    return periods
+
+
+def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: Any, *, form: str = "rigid",
+                          input_gain: np.ndarray | None = None, window: float | None = 10.0,
+                          substeps: int = 4, friction_smoothing: float = 0.01, max_iter: int = 100,
+                          tol: float = 1e-8, threads: int = 2, jit: bool = False,
+                          progress: Callable[[str, int, int], None] | None = None) -> OutputErrorResult:
+    """Fit by output error (see the module docstring).
+
+    Args:
+        robot: the arm (its Pinocchio model gives the kinematics of the rigid form).
+        logs: joint logs with angles and the applied input (rows held over ``[t_k, t_{k+1})``);
+            a velocity column, if present, only warms the start.
+        start: the least-squares estimate: a :class:`ident.rigid_fit.RigidFit` for
+            ``form="rigid"``; a :class:`ident.compact_fit.CompactFit` or
+            :class:`robot.compact.CompactModel` for ``form="compact"``.
+        form: ``"rigid"`` (eq. 15, base parameters) or ``"compact"`` (eq. 19).
+        input_gain: (n,) ``D`` (rigid form; default the robot's, ones for torque logs).
+        window: s per window (each has its own free initial state); None: one per log.
+        substeps: RK4 steps per sample period.
+        friction_smoothing: ``eps`` in ``tanh(dq / eps)``, rad/s.
+        max_iter, tol: IPOPT's.
+        threads: CPU threads for the shooting constraints.
+        progress: ``progress(stage, done, total)``.
+
+    Raises:
+        ConfigError: no input, uneven sampling, a log too short or a joint that does not move.
+
+    Warns:
+        ExcitationWarning: parameters whose relative standard deviation exceeds 0.5.
+    """
+    t_start = time.perf_counter()
+    import os
+    verbose_timing = bool(os.environ.get("OE_TIMING"))
+    n = robot.n
+    eps = float(friction_smoothing)
+    if eps <= 0:
+        raise ConfigError(f"friction_smoothing = {eps}: must be > 0 rad/s")
+    if form == "rigid":
+        if input_gain is None:
+            input_gain = np.ones(n) if logs and logs[0].input_kind == "torque" else robot.actuators.input_gain
+        model = _rigid_model(robot, start, np.asarray(input_gain, float), eps)
+    elif form == "compact":
+        cm = start.model if hasattr(start, "model") and isinstance(start.model, CompactModel) else start
+        if not isinstance(cm, CompactModel):
+            raise ConfigError("form='compact' needs a CompactFit or CompactModel as start")
+        model = _compact_model(cm, eps)
+    else:
+        raise ConfigError(f"unknown form {form!r}; choose 'rigid' or 'compact'")
+    periods = _check_logs(logs, n, model.start.size)
+    windows = _windows(logs, window, min_samples=max(20, 2 * model.start.size))
+    say = progress or (lambda stage, done, total: None)
+    say("build", 0, 1)
+
+    npar = model.start.size
+    steps = {Ts: _step_function(model, n, Ts, substeps) for Ts in sorted(set(periods))}
+    Ntot = sum(w[2] for w in windows)
+    delta = ca.MX.sym("delta", npar)
+    X = ca.MX.sym("X", 2 * n, Ntot)
+    Y = np.zeros((n, Ntot))
+    X0 = np.zeros((2 * n, Ntot))
+    init = {a: _initial_states(log, periods[a]) for a, log in enumerate(logs)}
+    g_parts, g_jac_parts, jac_parts, triplets = [], [], [], []
+    n_g = 0
+    col = 0
+    for Ts, step in steps.items():
+        cur, nxt, U = [], [], []
+        for a, s, L in windows:
+            if periods[a] != Ts:
+                continue
+            log = logs[a]
+            Y[:, col:col + L] = log.q[s:s + L].T
+            X0[:, col:col + L] = init[a][s:s + L].T
+            cur += list(range(col, col + L - 1))
+            nxt += list(range(col + 1, col + L))
+            U.append(np.asarray(log.input[s:s + L - 1], float).T)
+            col += L
+        if not cur:
+            continue
+        mapped = _step_jacobian(step, n, npar).map(len(cur), "thread", max(1, threads))
+        Uc = ca.DM(np.hstack(U))
+        Phi, Jx, Jd = mapped(X[:, cur], Uc, delta)
+        g_parts.append(ca.vec(step.map(len(cur), "thread", max(1, threads))(X[:, cur], Uc, delta) - X[:, nxt]))
+        g_jac_parts.append(ca.vec(Phi - X[:, nxt]))
+        jac_parts += [ca.vec(Jd), ca.vec(Jx)]
+        triplets.append((n_g, np.asarray(cur), np.asarray(nxt)))
+        n_g += 2 * n * len(cur)
+    g = ca.vertcat(*g_parts)
+    jac_g = _assemble_jacobian(jac_parts, triplets, n, npar, n_g, npar + 2 * n * Ntot)
+    resid = (X[:n, :] - ca.DM(Y)) / ANGLE_SCALE
+    f = 0.5 * ca.sumsqr(resid)
+    z = ca.vertcat(delta, ca.vec(X))
+    lb_delta = np.where(np.isfinite(model.lower), (model.lower - model.start) / model.scale, -np.inf)
+    lbx = np.concatenate([lb_delta, np.full(2 * n * Ntot, -np.inf)])
+    z0 = np.concatenate([np.zeros(npar), X0.T.ravel()])
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
+            "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 5,
+            "ipopt.mu_strategy": "adaptive"}
+    # Gauss-Newton Hessian: the objective's own (constant, on the angles) without the
+    # constraints' curvature -- exact at a zero-residual optimum, and no second derivatives
+    # of the dynamics to build or evaluate (the bulk of the cost otherwise)
+    nz = npar + 2 * n * Ntot
+    q_idx = npar + (np.arange(Ntot)[:, None] * 2 * n + np.arange(n)[None, :]).ravel()
+    Hc = ca.DM.triplet(q_idx.tolist(), q_idx.tolist(), ca.DM(np.full(q_idx.size, 1.0 / ANGLE_SCALE ** 2)), nz, nz)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    z_h, p_h = ca.MX.sym("z", nz), ca.MX.sym("p", 0)
+    hess = ca.Function("hess_gn", [z_h, p_h, lam_f, lam_g], [lam_f * Hc],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    opts["hess_lag"] = hess
+    opts["jac_g"] = ca.Function("jac_g_custom", [z, ca.MX.sym("p", 0)], [ca.vertcat(*g_jac_parts), jac_g], ["x", "p"], ["g", "jac_g_x"])
+    if jit:
+        opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
+    solver = ca.nlpsol("output_error", "ipopt", {"x": z, "f": f, "g": g}, opts)
+    say("ipopt", 0, 1)
+    sol = solver(x0=z0, lbx=lbx, ubx=np.full(lbx.size, np.inf), lbg=0, ubg=0)
+    stats = solver.stats()
+    if verbose_timing:
+        print({k: round(v, 3) for k, v in stats.items() if k.startswith("t_wall")})
+    status = stats.get("return_status")
+    ipopt = {"status": status, "iterations": stats.get("iter_count"),
+             "success": status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
+    if not ipopt["success"]:
+        warnings.warn(f"output-error IPOPT stopped with {status!r} after {ipopt['iterations']} iterations",
+                      RuntimeWarning, stacklevel=2)
+    z_opt = np.asarray(sol["x"]).ravel()
+    d_opt = z_opt[:npar]
+    values = model.start + model.scale * d_opt
+    Xopt = z_opt[npar:].reshape(Ntot, 2 * n).T
+    res = Xopt[:n] - Y
+    rms = np.sqrt(np.mean(res ** 2, axis=1))
+    say("covariance", 0, 1)
+
+    # residual of the warm start: the start parameters' one-sample-ahead prediction error
+    rms_start = _start_rms(steps, windows, logs, periods, init, npar, n)
+
+    # Gauss-Newton covariance from the KKT matrix at the optimum
+    cov_delta = _covariance(steps, windows, logs, periods, Xopt, d_opt, n, npar, res,
+                            dof=res.size - npar - 2 * n * len(windows))
+    cov = cov_delta * np.outer(model.scale, model.scale)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    weak = tuple(nm for nm, v, s in zip(model.names, values, std) if s > 0.5 * abs(v) and s > 1e-9)
+    if weak:
+        warnings.warn("the logs determine these parameters poorly (relative std > 0.5): " + ", ".join(weak)
+                      + ". Record a longer or richer motion (pipeline.py excite)", ExcitationWarning, stacklevel=2)
+
+    theta = None
+    compact = None
+    if form == "rigid":
+        K = np.asarray(start.base.K, float)
+        theta = np.asarray(start.theta, float) + np.linalg.pinv(K) @ (values - K @ np.asarray(start.theta, float))
+    else:
+        cm = start.model if hasattr(start, "model") and isinstance(start.model, CompactModel) else start
+        terms = tuple(ConfigTerm(t.joint, t.expr, float(values[3 * n + k])) for k, t in enumerate(cm.terms))
+        std_doc = {"inertia": std[0:3 * n:3].tolist(), "viscous": std[1:3 * n:3].tolist(),
+                   "coulomb": std[2:3 * n:3].tolist(),
+                   "terms": [{"joint": cm.joint_names[t.joint], "expr": t.expr, "std": float(std[3 * n + k])}
+                             for k, t in enumerate(cm.terms)],
+                   "method": "output-error"}
+        compact = CompactModel(cm.joint_names, values[0:3 * n:3].copy(), values[1:3 * n:3].copy(),
+                               values[2:3 * n:3].copy(), terms, cm.input_kind, std_doc)
+    say("done", 1, 1)
+    return OutputErrorResult(form, model.names, values, std, model.start.copy(), cov, theta, compact, rms,
+                             rms_start, ipopt, windows, eps, substeps, time.perf_counter() - t_start, weak)
+
+
+def _start_rms(steps, windows, logs, periods, init, npar, n) -> np.ndarray:
+    """rad per joint: one-sample-ahead angle error of the warm start (a diagnostic)."""
+    err = []
+    for a, s, L in windows:
+        x = init[a][s:s + L - 1].T
+        u = np.asarray(logs[a].input[s:s + L - 1], float).T
+        pred = np.asarray(steps[periods[a]].map(L - 1)(x, u, np.zeros(npar)))
+        err.append((pred[:n] - logs[a].q[s + 1:s + L].T))
+    e = np.hstack(err)
+    return np.sqrt(np.mean(e ** 2, axis=1))
+
+
+def _assemble_jacobian(parts, blocks, n, npar, n_g, nz) -> ca.MX:
+    """The sparse constraint Jacobian from the mapped step Jacobians (no AD through the map).
+
+    Constraint block ``j`` (rows ``2n j ..``) is ``Phi(X_cur_j) - X_nxt_j``: ``dPhi/ddelta`` in the
+    parameter columns, ``dPhi/dx`` in the columns of ``X_cur_j``, ``-I`` in those of ``X_nxt_j``.
+    """
+    m2 = 2 * n
+    rows, cols, src = [], [], []
+    offset = 0
+    for (g0, cur, nxt) in blocks:
+        J = cur.size
+        jj = np.arange(J)
+        # vec(Jd): (2n, npar*J) column-major -> entry (r, c) of block j at r + 2n (c + npar j)
+        r, c = np.meshgrid(np.arange(m2), np.arange(npar), indexing="ij")
+        rows.append((g0 + m2 * jj[:, None, None] + r[None]).ravel())
+        cols.append(np.broadcast_to(c[None], (J, m2, npar)).ravel())
+        src.append(offset + (r[None] + m2 * (c[None] + npar * jj[:, None, None])).ravel())
+        offset += m2 * npar * J
+        r, c = np.meshgrid(np.arange(m2), np.arange(m2), indexing="ij")
+        rows.append((g0 + m2 * jj[:, None, None] + r[None]).ravel())
+        cols.append((npar + m2 * cur[:, None, None] + c[None]).ravel())
+        src.append(offset + (r[None] + m2 * (c[None] + m2 * jj[:, None, None])).ravel())
+        offset += m2 * m2 * J
+    n_var = offset
+    for (g0, cur, nxt) in blocks:
+        J = cur.size
+        k = np.arange(m2 * J)
+        rows.append(g0 + k)
+        cols.append(npar + m2 * nxt[k // m2] + k % m2)
+        src.append(n_var + (np.arange(m2 * J) * 0))  # all point at the one -1 entry
+    rows, cols, src = (np.concatenate(a).astype(np.int64) for a in (rows, cols, src))
+    order = np.lexsort((rows, cols))
+    rows, cols, src = rows[order], cols[order], src[order]
+    colind = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nz))])
+    sp = ca.Sparsity(n_g, nz, colind.tolist(), rows.tolist())
+    values = ca.vertcat(*parts, ca.MX(-1.0))
+    return ca.MX(sp, values[src.tolist()])
+
+
+def _covariance(steps, windows, logs, periods, Xopt, d_opt, n, npar, res, dof) -> np.ndarray:
+    """Gauss-Newton covariance of ``delta``: output sensitivities to (delta, window initial
+    state) propagated through the step Jacobians at the optimum; each window's initial state
+    is eliminated (Schur complement), so the cost is linear in the log's length."""
+    info = np.zeros((npar, npar))
+    col = 0
+    jac_fns = {Ts: _step_jacobian(step, n, npar) for Ts, step in steps.items()}
+    for a, s, L in windows:
+        x = Xopt[:, col:col + L - 1]
+        u = np.asarray(logs[a].input[s:s + L - 1], float).T
+        _, Jx, Jd = jac_fns[periods[a]].map(L - 1)(x, u, d_opt)
+        Jx = np.asarray(Jx).reshape(2 * n, L - 1, 2 * n).transpose(1, 0, 2)
+        Jd = np.asarray(Jd).reshape(2 * n, L - 1, npar).transpose(1, 0, 2)
+        S = np.hstack([np.zeros((2 * n, npar)), np.eye(2 * n)])  # d x_k / d [delta, x0]
+        A = np.zeros((npar + 2 * n, npar + 2 * n))
+        for k in range(L):
+            Sq = S[:n]
+            A += Sq.T @ Sq
+            if k < L - 1:
+                S = Jx[k] @ S
+                S[:, :npar] += Jd[k]
+        App, Apx, Axx = A[:npar, :npar], A[:npar, npar:], A[npar:, npar:]
+        info += App - Apx @ np.linalg.solve(Axx, Apx.T)
+        col += L
+    sigma2 = float(np.sum(res ** 2)) / max(dof, 1)
+    return sigma2 * np.linalg.pinv(info)

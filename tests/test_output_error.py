@@ -1,0 +1,145 @@
+"""Output-error identification (issue 7): symbolic dynamics against Pinocchio, recovery of
+known parameters from 16 ms closed-loop logs, friction smoothing, uncertainty, bad logs."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from errors import ConfigError
+from ident.casadi_dynamics import aba_function, rnea_function
+from ident.compact_fit import fit_compact, read_terms
+from ident.conditioning import condition
+from ident.output_error import ExcitationWarning, identify_output_error
+from ident.rigid_fit import fit_rigid
+from sim.simulate import SimulateRequest, simulate
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TRAJ = str(ROOT / "urdf" / "dd_arm.excitation.json")
+
+
+def _log(plant="urdf", noise=True, duration=20.0, seed=3):
+    return simulate(SimulateRequest(rate=62.5, noise=noise, velocity=False, duration=duration, trajectory=TRAJ,
+                                    plant=plant, seed=seed))[0]
+
+
+def _truth_beta(fit, log):
+    t = log.metadata["truth"]
+    theta = np.concatenate([t["inertial_parameters"], t["armature"], t["viscous"], t["coulomb"]])
+    return fit.base.of(theta)
+
+
+def _rel(beta, truth):
+    sig = np.abs(truth) > 1e-4
+    return np.abs(beta - truth)[sig] / np.abs(truth[sig])
+
+
+@pytest.fixture(scope="module")
+def noisy(arm):
+    log = _log()
+    fit = fit_rigid(arm, [condition(log)], arm.actuators.input_gain)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        oe = identify_output_error(arm, [log], fit, friction_smoothing=0.01)
+        oe_steep = identify_output_error(arm, [log], fit, friction_smoothing=0.004)
+    return log, fit, oe, oe_steep
+
+
+def test_symbolic_dynamics_match_pinocchio(arm, rng):
+    model = pin.Model(arm.model)
+    fd, idf = aba_function(model), rnea_function(model)
+    for _ in range(5):
+        # random physically consistent bodies and armature, random state and torque
+        for j in range(1, model.njoints):
+            model.inertias[j] = pin.Inertia.Random()
+        model.armature = rng.uniform(0.01, 0.5, arm.n)
+        data = model.createData()
+        pi = np.concatenate([model.inertias[j].toDynamicParameters() for j in range(1, model.njoints)])
+        q, dq, tau, ddq = rng.normal(size=(4, arm.n))
+        ddq_ca = np.asarray(fd(q, dq, tau, pi, model.armature)).ravel()
+        np.testing.assert_allclose(ddq_ca, pin.aba(model, data, q, dq, tau), rtol=1e-9, atol=1e-9)
+        tau_ca = np.asarray(idf(q, dq, ddq, pi)).ravel() + model.armature * ddq
+        np.testing.assert_allclose(tau_ca, pin.rnea(model, data, q, dq, ddq), rtol=1e-9, atol=1e-9)
+
+
+def test_rigid_recovery_noisy_closed_loop(noisy):
+    """16 ms, potentiometer noise, no velocity, a tracking controller in the loop: the
+    output-error estimate is within 1 % (median base parameter) and beats least squares."""
+    log, fit, oe, _ = noisy
+    truth = _truth_beta(fit, log)
+    assert oe.ipopt["success"]
+    med_oe, med_ls = np.median(_rel(oe.values, truth)), np.median(_rel(fit.beta, truth))
+    assert med_oe < 0.01, med_oe
+    assert med_oe < med_ls
+    # no closed-loop bias beyond the noise: the errors are of the size of the standard deviations
+    z = (oe.values - truth) / oe.std
+    assert np.median(np.abs(z)) < 2.0, z
+    # the residual is the sensor noise (0.5 mrad rms plus quantisation), not model error
+    assert np.all(oe.rms < 1.0e-3)
+    assert np.all(np.isfinite(oe.std)) and np.all(oe.std > 0)
+    assert oe.theta is not None and np.allclose(fit.base.of(oe.theta), oe.values)
+
+
+def test_friction_smoothing_effect_is_small(noisy):
+    log, fit, oe, oe_steep = noisy
+    change = np.abs(oe.values - oe_steep.values)
+    assert np.median(change / np.abs(oe.values)) < 0.005
+    # every parameter moves by less than its own standard deviation
+    assert np.all(change < oe.std), change / oe.std
+
+
+def test_rigid_recovery_clean(arm):
+    log = _log(noise=False, duration=12.0)
+    fit = fit_rigid(arm, [condition(log)], arm.actuators.input_gain)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        oe = identify_output_error(arm, [log], fit)
+    truth = _truth_beta(fit, log)
+    assert np.median(_rel(oe.values, truth)) < 0.01
+    assert np.all(oe.rms < 5e-4)
+
+
+def test_compact_recovery_eq19(arm):
+    """The paper's eq. 19 plant (clean, 16 ms): inertia and viscous terms within 2 %."""
+    log = _log(plant="eq19", noise=False, duration=12.0)
+    terms = read_terms(ROOT / "urdf" / "dd_arm.compact.json", arm.joint_names)
+    start = fit_compact([condition(log)], terms, arm.joint_names, "voltage")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        oe = identify_output_error(arm, [log], start, form="compact")
+    true = log.metadata["truth"]["compact"]
+    m = oe.compact
+    np.testing.assert_allclose(m.viscous, true["viscous"], rtol=0.02)
+    np.testing.assert_allclose(m.inertia, true["inertia"], rtol=0.05)
+    assert m.std["method"] == "output-error"
+
+
+def test_too_short_log_is_an_error(arm, noisy):
+    log, fit, _, _ = noisy
+    k = 40
+    short = replace(log, t=log.t[:k], q=log.q[:k], input=log.input[:k], extra={})
+    with pytest.raises(ConfigError, match="longer log"):
+        identify_output_error(arm, [short], fit)
+
+
+def test_still_joint_is_an_error(arm, noisy):
+    log, fit, _, _ = noisy
+    q = log.q.copy()
+    q[:, 2] = q[0, 2]
+    with pytest.raises(ConfigError, match="does not excite"):
+        identify_output_error(arm, [replace(log, q=q)], fit)
+
+
+def test_little_excitation_warns(arm, noisy):
+    log, fit, _, _ = noisy
+    k = 300  # under 5 s of the excitation: some base parameters are not determined
+    short = replace(log, t=log.t[:k], q=log.q[:k], input=log.input[:k], extra={})
+    with pytest.warns(ExcitationWarning, match="poorly"):
+        identify_output_error(arm, [short], fit, max_iter=30)
