@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from errors import PipelineError
 
 #: The steps, in pipeline order (module names in ``cli/``).
-STEPS: tuple[str, ...] = ("simulate", "excite", "identify", "synthesize", "review")
+STEPS: tuple[str, ...] = ("simulate", "excite", "identify", "synthesize", "track", "reproduce", "montecarlo", "review", "run")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,1 @@
+"""Reports that gather the outputs of several pipeline steps (``pipeline.py run``)."""
