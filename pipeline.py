@@ -10,20 +10,22 @@ which only parses, calls the library and prints; the work is in ``robot/``, ``si
 from __future__ import annotations
 
 import argparse
-import os
-
-# Multi-threaded BLAS stalls on these small matrices (a 576 x 52 SVD took 0.7 s instead of
-# 1.5 ms on a 2-core machine); one thread is faster for everything this project does.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
-from errors import PipelineError
+# Multi-threaded BLAS stalls on these small matrices (a 576 x 52 SVD took 0.7 s instead of
+# 1.5 ms on a 2-core machine); one thread is faster for everything this project does. Set
+# before anything imports numpy.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from errors import PipelineError  # noqa: E402
 
 #: The steps, in pipeline order (module names in ``cli/``).
-STEPS: tuple[str, ...] = ("simulate", "excite", "identify", "synthesize", "track", "reproduce", "montecarlo", "review", "run")
+STEPS: tuple[str, ...] = ("simulate", "excite", "identify", "synthesize", "track", "reproduce", "montecarlo",
+                          "review", "run")
 
 
 def build_parser() -> argparse.ArgumentParser:
