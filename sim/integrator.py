@@ -65,6 +65,13 @@ def friction_modes(plant: Plant, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
     direction[stuck] = 0.0
     if not stuck.any():
         return stuck, direction
+    if getattr(plant, "decoupled", False):
+        # diagonal inertia: holding one joint does not load the others, so each stuck joint
+        # needs exactly its own net torque, and the release test is per joint
+        hold = tau - plant.bias(q, dq) - plant.viscous * dq
+        release = stuck & (np.abs(hold) > plant.static_coulomb)
+        direction[release] = np.sign(hold[release])
+        return stuck & ~release, direction
     M = plant.mass_matrix(q)
     base = tau - plant.bias(q, dq) - plant.viscous * dq
     while stuck.any():
@@ -94,9 +101,13 @@ def step(plant: Plant, state: PlantState, u: np.ndarray, dt: float) -> PlantStat
     if stuck.any():
         dq = np.where(stuck, 0.0, state.dq)
         free = ~stuck
-
-        def f(qs: np.ndarray, dqs: np.ndarray) -> np.ndarray:
-            return _reduced_acceleration(plant.mass_matrix(qs), drive - viscous * dqs - plant.bias(qs, dqs), free)
+        if getattr(plant, "decoupled", False):
+            def f(qs: np.ndarray, dqs: np.ndarray) -> np.ndarray:
+                return np.where(free, plant.free_acceleration(qs, dqs, drive - viscous * dqs), 0.0)
+        else:
+            def f(qs: np.ndarray, dqs: np.ndarray) -> np.ndarray:
+                return _reduced_acceleration(plant.mass_matrix(qs), drive - viscous * dqs - plant.bias(qs, dqs),
+                                             free)
     else:
         dq = state.dq
 

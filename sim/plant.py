@@ -13,7 +13,7 @@ needs only the pieces below.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 import pinocchio as pin
@@ -134,6 +134,8 @@ class CompactPlant:
     model: CompactModel
     input_limit: np.ndarray | None = None
     static_ratio: float = 1.0
+    #: diagonal inertia, joints coupled only through ``c(q)``: the integrator's fast path
+    decoupled: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         m = self.model
