@@ -184,13 +184,19 @@ def read_controller_file(path: str | Path) -> ControllerFile:
         ConfigError: missing, unreadable, wrong schema, or missing fields.
     """
     path = Path(path)
-    doc = read_json(path, "controller file", "write one with `pipeline.py synthesize`")
-    if doc.get("schema") != CONTROLLER_SCHEMA:
-        raise ConfigError(f"{path}: 'schema' must be {CONTROLLER_SCHEMA!r}, found {doc.get('schema')!r}")
+    return controller_from_document(read_json(path, "controller file", "write one with `pipeline.py synthesize`"),
+                                    str(path))
+
+
+def controller_from_document(doc: Any, where: str) -> ControllerFile:
+    """Check a controller.json document (already parsed) and wrap it; ``where`` names it in errors."""
+    if not isinstance(doc, dict) or doc.get("schema") != CONTROLLER_SCHEMA:
+        found = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
+        raise ConfigError(f"{where}: 'schema' must be {CONTROLLER_SCHEMA!r}, found {found!r}")
     cf = ControllerFile(doc)
     try:
         cf.mfcs_params()
         cf.task_params()
     except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"{path}: missing or bad field ({exc!r})") from exc
+        raise ConfigError(f"{where}: missing or bad field ({exc!r})") from exc
     return cf

@@ -37,9 +37,7 @@ between seeds).
 
 from __future__ import annotations
 
-import ast
 import hashlib
-import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from collections.abc import Callable
@@ -51,7 +49,7 @@ from control.runtime import MFCSController, MFCSParams, TaskParams
 from control.tracking import ArmKinematics, CircleTask, kinematics_from_robot
 from errors import ConfigError
 from ident.log import JointLog
-from robot.compact import PAPER_EQ20_K, CompactModel, paper_eq19
+from robot.compact import PAPER_EQ20_K, CompactModel, compile_config_torque, paper_eq19
 from robot.model import RobotModel, load_robot
 from sim.loop import PAPER_POTENTIOMETER, LoopConfig, LoopResult, Potentiometer, run_loop
 from sim.plant import CompactPlant, Plant, RigidBodyPlant
@@ -291,40 +289,6 @@ def chattering(v: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- plants
-_MATH: dict[str, Any] = {"sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp, "sqrt": math.sqrt,
-                         "tanh": math.tanh, "abs": abs, "sign": lambda x: float((x > 0) - (x < 0))}
-
-
-class _ScalarNames(ast.NodeTransformer):
-    """``qk`` -> ``q[k-1]`` on a Python list: scalar math is ~10x faster than numpy on (3,) arrays."""
-
-    def visit_Name(self, node: ast.Name) -> ast.AST:
-        if node.id in _MATH:
-            return node
-        return ast.Subscript(ast.Name("q", ast.Load()), ast.Constant(int(node.id[1:]) - 1), ast.Load())
-
-
-def compile_config_torque(model: CompactModel) -> Callable[[np.ndarray], np.ndarray]:
-    """``c(q)`` of eq. 19 as one scalar function: q (n,) rad -> (n,) V, equal to
-    ``model.config_torque`` (the expressions were checked when the model was built; a value
-    the scalar form cannot take, such as ``sqrt`` of a negative number, falls back to it)."""
-    sums = [[] for _ in range(model.n)]
-    for term in model.terms:
-        tree = _ScalarNames().visit(ast.parse(term.expr, mode="eval"))
-        sums[term.joint].append(f"({term.weight!r}) * ({ast.unparse(ast.fix_missing_locations(tree))})")
-    body = ", ".join(" + ".join(s) if s else "0.0" for s in sums)
-    env: dict[str, Any] = {"__builtins__": {}, "float": float, **_MATH}
-    fast = eval(f"lambda q: [{body}]", env)  # noqa: S307 - built from checked expressions only
-
-    def config_torque(q: np.ndarray) -> np.ndarray:
-        if np.ndim(q) != 1:
-            return model.config_torque(q)
-        try:
-            return np.array(fast(q.tolist()), float)
-        except (ValueError, TypeError, ZeroDivisionError, OverflowError):
-            return model.config_torque(q)
-
-    return config_torque
 
 
 class Eq19Plant(CompactPlant):
@@ -487,21 +451,13 @@ def controller_from_text(text: str) -> Any:
     """A ``ControllerFile`` from controller.json's text, checked as ``read_controller_file`` checks a file."""
     import json
 
-    from control.controller_file import CONTROLLER_SCHEMA, ControllerFile
+    from control.controller_file import controller_from_document
 
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"controller_json: not JSON ({exc})") from exc
-    if not isinstance(doc, dict) or doc.get("schema") != CONTROLLER_SCHEMA:
-        raise ConfigError(f"controller_json: 'schema' must be {CONTROLLER_SCHEMA!r}")
-    cf = ControllerFile(doc)
-    try:
-        cf.mfcs_params()
-        cf.task_params()
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"controller_json: missing or bad field ({exc!r})") from exc
-    return cf
+    return controller_from_document(doc, "controller_json")
 
 
 def _auto(request: TrackRequest, robot: RobotModel, task: CircleTask, U: float, Ts: float, delay: int) -> ControllerSetup:

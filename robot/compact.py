@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import ast
 import functools
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -176,6 +178,43 @@ class CompactModel:
                        dict(doc.get("std", {})))
         except (KeyError, ValueError, TypeError) as exc:
             raise ConfigError(f"compact model: missing or bad field ({exc!r})") from exc
+
+
+# -- the same c(q) as a scalar function, for simulators that call it every step --------------
+_MATH: dict[str, Any] = {"sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp, "sqrt": math.sqrt,
+                         "tanh": math.tanh, "abs": abs, "sign": lambda x: float((x > 0) - (x < 0))}
+
+
+class _ScalarNames(ast.NodeTransformer):
+    """``qk`` -> ``q[k-1]`` on a Python list: scalar math is ~10x faster than numpy on (3,) arrays."""
+
+    def visit_Name(self, node: ast.Name) -> ast.AST:
+        if node.id in _MATH:
+            return node
+        return ast.Subscript(ast.Name("q", ast.Load()), ast.Constant(int(node.id[1:]) - 1), ast.Load())
+
+
+def compile_config_torque(model: "CompactModel") -> Callable[[np.ndarray], np.ndarray]:
+    """``c(q)`` of eq. 19 as one scalar function: q (n,) rad -> (n,) V, equal to
+    ``model.config_torque`` (the expressions were checked when the model was built; a value
+    the scalar form cannot take, such as ``sqrt`` of a negative number, falls back to it)."""
+    sums = [[] for _ in range(model.n)]
+    for term in model.terms:
+        tree = _ScalarNames().visit(ast.parse(term.expr, mode="eval"))
+        sums[term.joint].append(f"({term.weight!r}) * ({ast.unparse(ast.fix_missing_locations(tree))})")
+    body = ", ".join(" + ".join(s) if s else "0.0" for s in sums)
+    env: dict[str, Any] = {"__builtins__": {}, "float": float, **_MATH}
+    fast = eval(f"lambda q: [{body}]", env)  # noqa: S307 - built from checked expressions only
+
+    def config_torque(q: np.ndarray) -> np.ndarray:
+        if np.ndim(q) != 1:
+            return model.config_torque(q)
+        try:
+            return np.array(fast(q.tolist()), float)
+        except (ValueError, TypeError, ZeroDivisionError, OverflowError):
+            return model.config_torque(q)
+
+    return config_torque
 
 
 def paper_eq19(joint_names: tuple[str, ...] = ("joint1", "joint2", "joint3"),
