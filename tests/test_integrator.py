@@ -76,29 +76,76 @@ def test_stick_slip_breaks_away_above_breakaway(arm):
     np.testing.assert_array_equal(state.q[1:], q0[1:])
 
 
-def test_stick_slip_velocity_reversal(arm):
-    """Moving joint, opposing push below F: it stops and stays; above F: it reverses."""
+def _joint1_slide(plant, q0, v0, push, t):
+    """Joint 1 alone (vertical axis, joints 2 and 3 held): ``M11 dv/dt = D u - F sgn(v) - K v``
+    solved in closed form through its stop at ``t_stop``; returns ``(v(t), t_stop, q(t_stop))``."""
+    M = plant.mass_matrix(q0)[0, 0]
+    D, F, K = plant.input_gain[0], plant.coulomb[0], plant.viscous[0]
+    tau = D * push
+    v_inf = (tau - F) / K  # where the forward slide would settle (< 0: it stops first)
+    T = M / K
+    t_stop = T * np.log((v0 - v_inf) / -v_inf)
+    q_stop = v_inf * t_stop + (v0 - v_inf) * T * (1.0 - np.exp(-t_stop / T))
+    fwd = v_inf + (v0 - v_inf) * np.exp(-np.minimum(t, t_stop) / T)
+    if abs(tau) <= plant.static_coulomb[0]:
+        back = np.zeros_like(t)
+    else:
+        back = (tau + F) / K * (1.0 - np.exp(-np.maximum(t - t_stop, 0.0) / T))
+    return np.where(t < t_stop, fwd, back), t_stop, q_stop
+
+
+def test_stick_slip_velocity_reversal_matches_the_closed_form(arm):
+    """Moving joint, opposing push below F: it stops and stays; above F: it reverses. The
+    stop is located inside the step, so the velocity follows the closed-form solution to
+    near RK4 accuracy through the event, at a step that does not divide the stop time."""
     plant = RigidBodyPlant(arm)
     F1, D1 = arm.actuators.coulomb[0], arm.actuators.input_gain[0]
     q0 = arm.home.copy()
     hold = plant.gravity(q0) / plant.input_gain
+    dt = 1e-3
+    t = dt * np.arange(1, 4001)
     for push, expect in ((-0.5, "sticks"), (-3.0, "reverses")):
         u = hold.copy()
         u[0] = push * F1 / D1
         state = PlantState(q0.copy(), np.array([0.3, 0.0, 0.0]), np.array([False, True, True]))
-        velocities = []
-        for _ in range(4000):
-            state = step(plant, state, u, 1e-3)
-            velocities.append(state.dq[0])
-        v = np.array(velocities)
-        assert v[0] > 0
+        v, q1 = [], []
+        for _ in t:
+            state = step(plant, state, u, dt)
+            v.append(state.dq[0])
+            q1.append(state.q[0])
+        v_exact, t_stop, q_stop = _joint1_slide(plant, q0, 0.3, u[0], t)
+        assert 0.05 < t_stop < 3.9 and abs(t_stop / dt - round(t_stop / dt)) > 0.05  # mid-step
+        np.testing.assert_allclose(v, v_exact, atol=1e-8)
         if expect == "sticks":
-            stop = np.argmax(v <= 0)
-            assert stop > 0 and np.all(v[stop:] == 0.0) and state.stuck[0]
+            assert state.stuck[0] and v[-1] == 0.0
+            assert abs(q1[-1] - q0[0] - q_stop) < 1e-9
         else:
             assert v[-1] < -0.01 and not state.stuck[0]
-            # the reversal passes through rest (at most one step there), never jumps sign
-            assert np.all(np.diff(np.sign(v))[np.diff(np.sign(v)) != 0] >= -1)
+        np.testing.assert_array_equal(state.q[1:], q0[1:])
+
+
+def test_located_events_converge_faster_than_end_of_step_stops(arm):
+    """Through repeated reversals (a sinusoidal push), halving the step shrinks the error
+    well beyond the factor of 2 a first-order stop rule would give."""
+    plant = RigidBodyPlant(arm)
+    q0 = arm.home.copy()
+    hold = plant.gravity(q0) / plant.input_gain
+    F1, D1 = arm.actuators.coulomb[0], arm.actuators.input_gain[0]
+
+    def final(dt):
+        state = PlantState.at_rest(q0)
+        for k in range(int(round(2.0 / dt))):
+            u = hold.copy()
+            # the input is held over 16 ms, as the computer does; 4 reversals, some sticking
+            tk = np.floor(k * dt / 0.016) * 0.016
+            u[0] = 4.0 * F1 / D1 * np.sin(2 * np.pi * tk) + 0.5 * F1 / D1
+            state = step(plant, state, u, dt)
+        return state.q[0]
+
+    ref = final(1.25e-4)
+    errors = [abs(final(dt) - ref) for dt in (4e-3, 2e-3, 1e-3)]
+    assert errors[-1] < 1e-8, errors
+    assert errors[0] / errors[1] > 4 and errors[1] / errors[2] > 4, errors
 
 
 def test_coupled_joints_stick_independently(arm):
