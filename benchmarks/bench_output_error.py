@@ -1,19 +1,25 @@
 #!/usr/bin/env python3
 """Output error (CasADi multiple shooting) beside least squares, on the paper's arm.
 
-For each seed: a 60 s closed-loop log at 16 ms (62.5 Hz) with potentiometer noise and no
+For each seed: a closed-loop log at 16 ms (62.5 Hz) with potentiometer noise and no
 velocity column, playing ``urdf/dd_arm.excitation.json`` on the rigid-body plant; then the
 project's least squares (``fit_rigid``) and ``identify_output_error`` warm-started from it.
-Prints per method the median relative base-parameter error, the per-joint Coulomb error and
-the wall time, then the medians over seeds.
+Prints per method the median relative base-parameter error, the per-joint viscous and
+Coulomb errors (with output error's own predicted relative std) and the wall time, then
+medians over seeds and the empirical spread of the errors against the predicted std.
 
-Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_output_error.py [--seeds 3 4] [--duration 60]``
+``--memory`` also fits logs of growing length (each in its own process, ``batch`` s per
+NLP) and prints the peak resident memory: bounded by one batch, not by the log.
+
+Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_output_error.py [--seeds 3 4 5] [--duration 60] [--memory]``
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
+import subprocess
 import sys
 import time
 import warnings
@@ -32,44 +38,97 @@ from ident.rigid_fit import fit_rigid  # noqa: E402
 from robot.model import load_robot  # noqa: E402
 from sim.simulate import SimulateRequest, simulate  # noqa: E402
 
+TRAJ = str(ROOT / "urdf" / "dd_arm.excitation.json")
+
+
+def _log(duration: float, seed: int):
+    return simulate(SimulateRequest(rate=62.5, noise=True, velocity=False, duration=duration, trajectory=TRAJ,
+                                    plant="urdf", seed=seed))[0]
+
+
+def _fit(robot, log, batch):
+    fit = fit_rigid(robot, [condition(log)], robot.actuators.input_gain, consistent=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        return fit, identify_output_error(robot, [log], fit, batch=batch)
+
+
+def memory_child(path: str, batch: float) -> None:
+    from ident.log_files import read_log
+
+    robot = load_robot(ROOT / "urdf" / "dd_arm.urdf")
+    log = read_log(path, robot.joint_names)
+    duration = log.t[-1] - log.t[0]
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    _, oe = _fit(robot, log, batch)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(f"  {duration:6.0f} s log ({log.n_samples} samples), {oe.ipopt['batches']} batch(es): "
+          f"{oe.seconds:6.1f} s wall, peak RSS {peak / 1e3:6.0f} MB (before the fit {before / 1e3:4.0f} MB)")
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[3, 4])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[3, 4, 5])
     parser.add_argument("--duration", type=float, default=60.0)
-    parser.add_argument("--eps", type=float, default=0.01, help="friction smoothing, rad/s")
+    parser.add_argument("--memory", action="store_true", help="peak memory against log length")
+    parser.add_argument("--batch", type=float, default=60.0, help="s per NLP for --memory")
+    parser.add_argument("--memory-child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.memory_child is not None:
+        memory_child(args.memory_child, args.batch)
+        return
     robot = load_robot(ROOT / "urdf" / "dd_arm.urdf")
     rows = {"least squares": [], "output error": []}
+    z_scores = []
     print(f"paper's arm, {args.duration:g} s at 16 ms, potentiometer noise, no velocity, closed loop")
     for seed in args.seeds:
-        log, _ = simulate(SimulateRequest(rate=62.5, noise=True, velocity=False, duration=args.duration,
-                                          trajectory=str(ROOT / "urdf" / "dd_arm.excitation.json"),
-                                          plant="urdf", seed=seed))
+        log = _log(args.duration, seed)
         t0 = time.perf_counter()
-        fit = fit_rigid(robot, [condition(log)], robot.actuators.input_gain)
+        fit = fit_rigid(robot, [condition(log)], robot.actuators.input_gain, consistent=False)
         t_ls = time.perf_counter() - t0
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ExcitationWarning)
-            oe = identify_output_error(robot, [log], fit, friction_smoothing=args.eps)
+        _, oe = _fit(robot, log, 120.0)
         truth = log.metadata["truth"]
         theta = np.concatenate([truth["inertial_parameters"], truth["armature"], truth["viscous"], truth["coulomb"]])
         bt = fit.base.of(theta)
         sig = np.abs(bt) > 1e-4
+        vi = [fit.base.names.index(f"{j}.viscous") for j in robot.joint_names]
         ci = [fit.base.names.index(f"{j}.coulomb") for j in robot.joint_names]
-        for name, beta, wall in (("least squares", fit.beta, t_ls), ("output error", oe.values, oe.seconds)):
+        for name, beta, std, wall in (("least squares", fit.beta, fit.ls.std, t_ls),
+                                      ("output error", oe.values, oe.std, oe.seconds)):
             med = float(np.median(np.abs(beta - bt)[sig] / np.abs(bt[sig])))
+            visc = np.abs(beta[vi] - bt[vi]) / bt[vi]
             coul = np.abs(beta[ci] - bt[ci]) / bt[ci]
-            rows[name].append((med, coul))
-            print(f"  seed {seed}  {name:13s}: median base error {med:6.2%}   Coulomb error "
-                  + "  ".join(f"{c:6.1%}" for c in coul) + f"   {wall:5.1f} s")
-        print(f"  seed {seed}  output error IPOPT {oe.ipopt['status']} in {oe.ipopt['iterations']} iterations, "
+            rows[name].append((med, visc, coul))
+            print(f"  seed {seed}  {name:13s}: median base {med:6.2%}  viscous " + " ".join(f"{v:5.2%}" for v in visc)
+                  + "  Coulomb " + " ".join(f"{c:6.1%}" for c in coul)
+                  + " (std " + " ".join(f"{s:4.1%}" for s in std[ci] / bt[ci]) + f")  {wall:5.1f} s")
+        z_scores.append((oe.values - bt)[sig] / oe.std[sig])
+        print(f"  seed {seed}  output error: IPOPT {oe.ipopt['status']} in {oe.ipopt['iterations']} iterations, "
               f"angle rms {np.round(oe.rms * 1e3, 3).tolist()} mrad")
     print("median over seeds")
     for name, r in rows.items():
         med = np.median([x[0] for x in r])
-        coul = np.median(np.array([x[1] for x in r]), axis=0)
-        print(f"  {name:13s}: median base error {med:6.2%}   Coulomb error " + "  ".join(f"{c:6.1%}" for c in coul))
+        visc = np.median(np.array([x[1] for x in r]), axis=0)
+        coul = np.median(np.array([x[2] for x in r]), axis=0)
+        print(f"  {name:13s}: median base {med:6.2%}  viscous " + " ".join(f"{v:5.2%}" for v in visc)
+              + "  Coulomb " + " ".join(f"{c:6.1%}" for c in coul))
+    ratio = np.median([x[0] for x in rows["least squares"]]) / np.median([x[0] for x in rows["output error"]])
+    print(f"  output error improves the median base error {ratio:.1f}x over least squares")
+    z = np.concatenate(z_scores)
+    print(f"  output error (estimate - truth) / predicted std over all seeds and base parameters: "
+          f"rms {np.sqrt(np.mean(z ** 2)):.2f} (1 if the std is right), median |z| {np.median(np.abs(z)):.2f} (0.67)")
+    if args.memory:
+        import tempfile
+
+        from ident.log_files import write_log
+
+        print(f"memory, batch = {args.batch:g} s per NLP (each fit in a fresh process that reads the log)")
+        with tempfile.TemporaryDirectory() as tmp:
+            for duration in (args.batch, 2 * args.batch, 4 * args.batch):
+                path = Path(tmp) / f"log_{duration:g}.parquet"
+                write_log(_log(duration, 7), path)
+                subprocess.run([sys.executable, __file__, "--memory-child", str(path), "--batch", str(args.batch)],
+                               check=True)
 
 
 if __name__ == "__main__":

@@ -26,9 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="rad/s; slower samples are left out of a joint's equations (stiction)")
     p.add_argument("--offset", action="store_true", help="identify a constant torque offset per joint")
     p.add_argument("--no-consistent", action="store_true", help="skip the physically consistent IPOPT stage")
-    p.add_argument("--method", default="least-squares", choices=("least-squares", "output-error"),
-                   help="estimation method: inverse-dynamics least squares (default), or output error "
-                        "(CasADi multiple shooting on the angles, for slow angle-only logs; slower)")
+    p.add_argument("--method", default="auto", choices=("auto", "least-squares", "output-error"),
+                   help="estimation method: inverse-dynamics least squares, or output error (CasADi multiple "
+                        "shooting on the angles; slower, far more accurate on slow angle-only logs). Default "
+                        "auto: output error for logs without velocity sampled every 4 ms or slower, else "
+                        "least squares (the choice and its reason are recorded in model.json)")
     p.add_argument("-o", "--output", required=True, help="model.json to write")
     p.add_argument("--urdf-out", default=None, help="also write the identified URDF (and its actuator file)")
     p.add_argument("--report", default=None, metavar="DIR", help="write plots and verdict.json into DIR")
@@ -58,15 +60,31 @@ def run(args: argparse.Namespace) -> int:
         from tqdm import tqdm
         bar = tqdm(desc="identify", unit="sample", leave=False)
 
+    last = [""]
+
     def progress(stage: str, done: int, total: int) -> None:
         if bar is not None:
+            if stage != last[0]:
+                bar.set_description(f"identify: {stage}")
+                bar.unit = "sample" if stage == "regressor" else "step"
             bar.total = total
             bar.n = done
             bar.refresh()
+        elif stage != last[0] and stage != "regressor":
+            print(f"identify: {stage} ...", file=sys.stderr, flush=True)  # long stages, in logs too
+        last[0] = stage
 
-    result = identify(request, progress)
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        result = identify(request, progress)
     if bar is not None:
         bar.close()
+    # library warnings (weakly determined parameters...) read as part of the summary
+    for w in caught:
+        if not issubclass(w.category, DeprecationWarning):
+            print(f"  warning: {w.message}", file=sys.stderr)
     model = result.model_file
     if args.urdf_out:
         from ident.urdf_export import write_identified_urdf
@@ -93,15 +111,20 @@ def _summary(result, args) -> None:
     unit = "V" if c.input_kind == "voltage" else "N m"
     fmt = lambda a: "[" + ", ".join(f"{x:.4g}" for x in a) + "]"  # noqa: E731
     print(f"wrote {args.output}" + (f" and {args.urdf_out}" if args.urdf_out else ""))
+    src = result.model_file.source
+    print(f"  method: {src['method']}" + (f" (auto: {src['method_reason']})" if src["method_requested"] == "auto" else "")
+          + (f"; compact form: {src['compact_method']}" if src["compact_method"] != src["method"] else ""))
     print(f"  compact eq. 19 ({unit}): inertia {fmt(c.inertia)}  viscous {fmt(c.viscous)}  coulomb {fmt(c.coulomb)}")
     print(f"  nominal K (eq. 20): {fmt(c.viscous)}")
     r = result.rigid
     print(f"  rigid body: {r.base.r} base parameters, condition number {r.ls.condition:.3g}, "
-          f"physically consistent: {v.consistent} (cost x{r.consistent_cost:.4f} of least squares)")
+          f"physically consistent: {v.consistent} (cost x{r.consistent_cost:.4f} of the unconstrained estimate)")
     print(f"  {v.on} torque NRMSE per joint: {fmt(v.nrmse)}  (compact: {fmt(v.nrmse_compact)})")
     if result.truth:
         t = result.truth
-        print(f"  against the simulator's truth: base median rel. error {t['base_median_rel_error_ls']:.4%} (LS), "
+        ls = f"; least squares {t['base_median_rel_error_ls']:.4%}" if src["method"] != "least-squares" else ""
+        print(f"  against the simulator's truth: base median rel. error {t['base_median_rel_error']:.4%} "
+              f"({src['method']}{ls}), "
               f"{t['base_median_rel_error_consistent']:.4%} (consistent); M(q) {t['mass_matrix_median_rel_error']:.3%}, "
               f"g(q) {t['gravity_median_rel_error']:.3%}")
     print(f"  verdict: {v.verdict.upper()}" + ("" if not v.reasons else " - " + "; ".join(v.reasons)))

@@ -42,8 +42,10 @@ class IdentifyRequest:
         conditioning: filtering, velocity source, hold, stiction threshold.
         offset: identify a constant torque offset per joint.
         consistent: run the physically consistent stage (IPOPT).
-        method: ``least-squares`` (default) or ``output-error`` (the least-squares estimate
-            refined by simulating the model over the logged inputs, :mod:`ident.output_error`).
+        method: ``auto`` (default: output error for slow angle-only logs, see
+            :func:`choose_method`), ``least-squares``, or ``output-error`` (the least-squares
+            estimate refined by simulating the model over the logged inputs,
+            :mod:`ident.output_error`).
     """
 
     logs: tuple[str, ...]
@@ -54,7 +56,35 @@ class IdentifyRequest:
     conditioning: Conditioning = field(default_factory=Conditioning)
     offset: bool = False
     consistent: bool = True
-    method: str = "least-squares"
+    method: str = "auto"
+
+
+#: s; at or above this sample period, logs without a velocity column go to output error
+OUTPUT_ERROR_PERIOD = 4e-3
+METHODS = ("auto", "least-squares", "output-error")
+
+
+def choose_method(logs: list[JointLog], requested: str = "auto") -> tuple[str, str]:
+    """``(method, reason)``: what ``auto`` picks for these logs.
+
+    Output error (no differentiation of the angles, the hold and sticking handled exactly)
+    is several times more accurate than inverse-dynamics least squares on slow, angle-only
+    logs (``benchmarks/bench_output_error.py``); on fast logs, or with a measured velocity,
+    least squares is as accurate and far cheaper, so it stays the choice there.
+    """
+    if requested != "auto":
+        return requested, "requested"
+    from ident.conditioning import sample_period
+
+    periods = [sample_period(log, log.metadata.get("path", "log")) for log in logs]
+    angle_only = all(log.dq is None for log in logs)
+    held = all(log.metadata.get("input_hold", "zoh") == "zoh" for log in logs)
+    if angle_only and held and min(periods) >= OUTPUT_ERROR_PERIOD:
+        return "output-error", (f"angle-only logs sampled every {1e3 * min(periods):.3g} ms or slower "
+                                f"(>= {1e3 * OUTPUT_ERROR_PERIOD:g} ms)")
+    why = "a velocity column" if not angle_only else ("an input not held (zoh)" if not held else
+                                                      f"a sample period of {1e3 * min(periods):.3g} ms")
+    return "least-squares", f"logs with {why}: least squares is as accurate and faster"
 
 
 @dataclass(frozen=True)
@@ -109,8 +139,11 @@ def inertia_rel_std(fit: RigidFit, robot: RobotModel, samples: int = 20, seed: i
 
 
 def truth_comparison(fit: RigidFit, robot: RobotModel, identified: RobotModel, truth: dict[str, Any],
-                     samples: int = 50, seed: int = 1) -> dict[str, Any]:
-    """Errors against a simulator's true parameters (the log's ``metadata["truth"]``)."""
+                     samples: int = 50, seed: int = 1, start: RigidFit | None = None) -> dict[str, Any]:
+    """Errors against a simulator's true parameters (the log's ``metadata["truth"]``).
+
+    ``fit`` is the final estimate; ``start`` the least-squares one it was refined from (if
+    another method refined it), reported beside it as ``*_ls``."""
     if "inertial_parameters" not in truth:
         return {}
     true_robot = robot.copy()
@@ -142,10 +175,13 @@ def truth_comparison(fit: RigidFit, robot: RobotModel, identified: RobotModel, t
     for kind in ("viscous", "coulomb"):
         sl = layout.blocks[kind]
         friction[kind] = (np.abs(fit.theta[sl] - theta_true[sl]) / np.maximum(np.abs(theta_true[sl]), 1e-12)).tolist()
+    ls = start if start is not None else fit
     return {
-        "base_median_rel_error_ls": float(np.median(rel(fit.beta))),
+        "base_median_rel_error": float(np.median(rel(fit.beta))),
+        "base_median_rel_error_ls": float(np.median(rel(ls.beta))),
         "base_median_rel_error_consistent": float(np.median(rel(fit.beta_consistent))),
-        "base_max_rel_error_ls": float(np.max(rel(fit.beta))),
+        "base_max_rel_error": float(np.max(rel(fit.beta))),
+        "base_max_rel_error_ls": float(np.max(rel(ls.beta))),
         "base_parameters_compared": int(significant.sum()),
         "friction_rel_error": friction,
         "mass_matrix_median_rel_error": float(np.median(m_err)),
@@ -158,8 +194,8 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
     """Run the identification (see the module docstring); ``progress(stage, done, total)``."""
     if not request.logs:
         raise ConfigError("identify needs at least one log")
-    if request.method not in ("least-squares", "output-error"):
-        raise ConfigError(f"unknown method {request.method!r}; available: least-squares, output-error")
+    if request.method not in METHODS:
+        raise ConfigError(f"unknown method {request.method!r}; available: {', '.join(METHODS)}")
     robot = load_robot(request.urdf)
     logs = [_load(p, robot, request.input_kind) for p in request.logs]
     kinds = {log.input_kind for log in logs}
@@ -187,16 +223,38 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
         if progress:
             progress("regressor", done[0], total)
 
-    rigid = fit_rigid(robot, train, gains[0], offset=request.offset, consistent=request.consistent, progress=step)
+    method, method_reason = choose_method(logs, request.method)
+    # The compact form is a reduced model of a rigid arm: simulated open loop, its reduction
+    # error accumulates and output error trades it into the parameters (on the paper's arm
+    # at 16 ms its nominal K comes out 4.5 % high against least squares' 0.3 %), so auto
+    # refines only the rigid-body form; an explicit output-error request refines both.
+    compact_method = "output-error" if request.method == "output-error" else "least-squares"
+    rigid = fit_rigid(robot, train, gains[0], offset=request.offset,
+                      consistent=request.consistent and method == "least-squares", progress=step)
+    rigid_ls = rigid
     output_error: dict[str, Any] = {}
-    if request.method == "output-error":
-        # starts from the least-squares estimates; replaces them (validation scores the result)
+    if method == "output-error":
+        # starts from the least-squares estimates and replaces them: base parameters and
+        # their covariance, then the same physically consistent stage (validation scores it)
         from ident.output_error import identify_output_error
+        from ident.rigid_fit import refit_from_estimate
 
-        oe_rigid = identify_output_error(robot, logs, rigid, form="rigid", input_gain=gains[0])
-        oe_compact = identify_output_error(robot, logs, compact, form="compact")
-        rigid, compact = replace(rigid, theta=oe_rigid.theta), replace(compact, model=oe_compact.compact)
-        output_error = {"rigid": oe_rigid.to_dict(), "compact": oe_compact.to_dict()}
+        def oe_progress(form: str) -> Callable[[str, int, int], None] | None:
+            if progress is None:
+                return None
+            return lambda stage, done, total: progress(f"output error, {form}", done, total) \
+                if stage == "batch" else None
+
+        oe_rigid = identify_output_error(robot, logs, rigid, form="rigid", input_gain=gains[0],
+                                         progress=oe_progress("rigid"))
+        rigid = refit_from_estimate(rigid, oe_rigid.values, oe_rigid.cov, oe_rigid.measurements,
+                                    consistent=request.consistent)
+        output_error = {"rigid": oe_rigid.to_dict()}
+        if compact_method == "output-error":
+            oe_compact = identify_output_error(robot, logs, compact, form="compact",
+                                               progress=oe_progress("compact"))
+            compact = replace(compact, model=oe_compact.compact)
+            output_error["compact"] = oe_compact.to_dict()
     identified = robot_with(robot, rigid.layout, rigid.theta)
 
     from ident.inertial_parameters import consistency_report
@@ -208,7 +266,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
                    rigid.beta, rigid.ls.std, rigid.ls.condition, consistent, held_out=check_log is not None)
 
     truth_meta = logs[0].metadata.get("truth")
-    truth = truth_comparison(rigid, robot, identified, truth_meta) if truth_meta and truth_meta.get("plant") == "urdf" \
+    truth = truth_comparison(rigid, robot, identified, truth_meta, start=rigid_ls) if truth_meta and truth_meta.get("plant") == "urdf" \
         and truth_meta.get("joint_names") == list(robot.joint_names) else None
     std = identified.actuators
     lay = rigid.layout
@@ -238,7 +296,8 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
         input_kind=input_kind, joint_names=robot.joint_names, compact=compact.model,
         nominal_K=np.maximum(compact.model.viscous, 1e-9), urdf=str(robot.urdf_path), rigid_body=rigid_section,
         validation=val_dict,
-        source={"method": request.method, "logs": list(request.logs), "validate": request.validate,
+        source={"method": method, "method_requested": request.method, "method_reason": method_reason,
+                "compact_method": compact_method, "logs": list(request.logs), "validate": request.validate,
                 "urdf": str(robot.urdf_path), "terms": terms_path,
                 "conditioning": {**request.conditioning.to_dict(),
                                  "cutoff_used_hz": [eq.cutoff_hz for eq in train],

@@ -41,6 +41,27 @@ class RFactor:
         return float(np.sum((self.R @ np.append(x, -1.0)) ** 2))
 
 
+def gaussian_factor(x: np.ndarray, information: np.ndarray, rows: int, rss: float) -> RFactor:
+    """The factor of a Gaussian estimate: ``||R [y; -1]||^2 = (y - x)' I (y - x) + rss``.
+
+    Lets an estimate found another way (output error: ``x`` and ``I = cov^-1``) enter every
+    stage that takes an R factor, as the quadratic it stands for.
+
+    Args:
+        x: (p,) the estimate.
+        information: (p, p) symmetric positive definite, the inverse covariance of ``x``.
+        rows: measurements behind it (for per-row normalisation).
+        rss: the cost at ``x`` (for a chi-square scaled estimate, its degrees of freedom).
+    """
+    p = x.size
+    U = np.linalg.cholesky(0.5 * (information + information.T)).T  # I = U' U
+    out = RFactor(p)
+    R = np.zeros((p + 1, p + 1))
+    R[:p, :p], R[:p, p], R[p, p] = U, U @ x, np.sqrt(max(rss, 0.0))
+    out.R, out.rows = R, int(rows)
+    return out
+
+
 def combine(factors: list[tuple[RFactor, float]]) -> RFactor:
     """One ``R`` for the union of weighted row sets: ``sum_j w_j^2 ||R_j [x; -1]||^2``."""
     p = factors[0][0].p

@@ -31,6 +31,13 @@ past measurements only; the residual at sample ``k`` is the sensor noise at ``k`
 earlier input has seen, so feedback does not bias the estimate (a test shows it on the
 simulator's closed-loop logs).
 
+Long logs: the windows are grouped into batches (``batch`` s of log per NLP); each batch's
+NLP carries the earlier ones as the Gaussian prior ``0.5 (delta - d)' I (delta - d)`` (their
+estimate and Gauss-Newton information), the exact recursive form of one big fit for a
+locally linear problem, so memory is that of one batch whatever the log's length (a test
+compares the two). The rigid form's estimate and covariance then go through the same
+physically consistent stage as least squares (:func:`ident.rigid_fit.refit_from_estimate`).
+
 Coulomb friction is ``F tanh(dq / eps)`` inside the NLP (``friction_smoothing = eps``, rad/s):
 smooth for IPOPT, steep enough that its effect on the estimates is small (tested by
 changing ``eps``). Standard deviations come from the constrained Gauss-Newton covariance at
@@ -85,6 +92,7 @@ class OutputErrorResult:
         substeps: RK4 steps per sample period.
         seconds: wall time of the fit.
         weak: parameters the data determine poorly (relative std > 0.5).
+        measurements: angle samples fitted (samples times joints).
     """
 
     form: str
@@ -103,6 +111,7 @@ class OutputErrorResult:
     substeps: int
     seconds: float
     weak: tuple[str, ...] = field(default_factory=tuple)
+    measurements: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary (for ``model.json``'s ``source`` / ``output_error`` section)."""
@@ -110,7 +119,8 @@ class OutputErrorResult:
                 "std": self.std.tolist(), "start": self.start.tolist(), "rms_rad": self.rms.tolist(),
                 "ipopt": self.ipopt, "windows": [list(w) for w in self.windows],
                 "friction_smoothing": self.friction_smoothing, "substeps": self.substeps,
-                "seconds": self.seconds, "weak": list(self.weak)}
+                "seconds": self.seconds, "weak": list(self.weak),
+                "measurements": self.measurements}
 
 
 # ----------------------------------------------------------------------------- models
@@ -269,8 +279,8 @@ def _check_logs(logs: Sequence[JointLog], n: int, n_params: int) -> list[float]:
 
 def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: Any, *, form: str = "rigid",
                           input_gain: np.ndarray | None = None, window: float | None = 10.0,
-                          substeps: int = 4, friction_smoothing: float = 0.01, max_iter: int = 100,
-                          tol: float = 1e-8, threads: int = 2, jit: bool = False,
+                          batch: float | None = 120.0, substeps: int = 4, friction_smoothing: float = 0.01,
+                          max_iter: int = 100, tol: float = 1e-8, threads: int = 2, jit: bool = False,
                           progress: Callable[[str, int, int], None] | None = None) -> OutputErrorResult:
     """Fit by output error (see the module docstring).
 
@@ -284,11 +294,15 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
         form: ``"rigid"`` (eq. 15, base parameters) or ``"compact"`` (eq. 19).
         input_gain: (n,) ``D`` (rigid form; default the robot's, ones for torque logs).
         window: s per window (each has its own free initial state); None: one per log.
+        batch: s of log per NLP. Longer recordings are fitted batch after batch, each
+            NLP carrying what the earlier ones found as a Gaussian prior (their estimate and
+            Gauss-Newton information), so memory is bounded by one batch whatever the
+            length; None: one NLP for everything.
         substeps: RK4 steps per sample period.
         friction_smoothing: ``eps`` in ``tanh(dq / eps)``, rad/s.
-        max_iter, tol: IPOPT's.
+        max_iter, tol: IPOPT's (per batch).
         threads: CPU threads for the shooting constraints.
-        progress: ``progress(stage, done, total)``.
+        progress: ``progress(stage, done, total)``; stage ``"batch"`` counts the NLPs.
 
     Raises:
         ConfigError: no input, uneven sampling, a log too short or a joint that does not move.
@@ -297,12 +311,12 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
         ExcitationWarning: parameters whose relative standard deviation exceeds 0.5.
     """
     t_start = time.perf_counter()
-    import os
-    verbose_timing = bool(os.environ.get("OE_TIMING"))
     n = robot.n
     eps = float(friction_smoothing)
     if eps <= 0:
         raise ConfigError(f"friction_smoothing = {eps}: must be > 0 rad/s")
+    if batch is not None and window is not None and batch < window:
+        raise ConfigError(f"batch = {batch} s is shorter than window = {window} s")
     if form == "rigid":
         if input_gain is None:
             input_gain = np.ones(n) if logs and logs[0].input_kind == "torque" else robot.actuators.input_gain
@@ -316,17 +330,93 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
         raise ConfigError(f"unknown form {form!r}; choose 'rigid' or 'compact'")
     periods = _check_logs(logs, n, model.start.size)
     windows = _windows(logs, window, min_samples=max(20, 2 * model.start.size))
+    batches = _batches(windows, periods, batch)
     say = progress or (lambda stage, done, total: None)
-    say("build", 0, 1)
-
     npar = model.start.size
     steps = {Ts: _step_function(model, n, Ts, substeps) for Ts in sorted(set(periods))}
+    init = {a: _initial_states(log, periods[a]) for a, log in enumerate(logs)}
+
+    d = np.zeros(npar)
+    info = np.zeros((npar, npar))  # sum over batches of the output sensitivities' S'S
+    sq_res, n_res, n_states = 0.0, 0, 0
+    res_joint = np.zeros(n)
+    statuses, iterations = [], 0
+    for k, group in enumerate(batches):
+        say("batch", k, len(batches))
+        sol = _solve_batch(model, steps, group, logs, periods, init, d, info, n, max_iter, tol, threads, jit)
+        d = sol["delta"]
+        statuses.append(sol["status"])
+        iterations += sol["iterations"]
+        info = info + _information(steps, sol["windows"], logs, periods, sol["X"], d, n, npar)
+        res = sol["residual"]
+        sq_res += float(np.sum(res ** 2))
+        res_joint += np.sum(res ** 2, axis=1)
+        n_res += res.size
+        n_states += 2 * n * len(group)
+    say("batch", len(batches), len(batches))
+    ok = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    status = next((s for s in statuses if s not in ok), statuses[-1])
+    ipopt = {"status": status, "iterations": iterations, "success": all(s in ok for s in statuses),
+             "batches": len(batches)}
+    if not ipopt["success"]:
+        warnings.warn(f"output-error IPOPT stopped with {status!r} ({iterations} iterations over "
+                      f"{len(batches)} batch(es))", RuntimeWarning, stacklevel=2)
+    values = np.maximum(model.start + model.scale * d, model.lower)  # IPOPT's interior may overshoot a bound by ~1e-9
+    rms = np.sqrt(res_joint / max(n_res // n, 1))
+    rms_start = _start_rms(steps, windows, logs, periods, init, npar, n)
+    # Gauss-Newton covariance: residual variance over the information of every batch
+    sigma2 = sq_res / max(n_res - npar - n_states, 1)
+    cov = sigma2 * np.linalg.pinv(info) * np.outer(model.scale, model.scale)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    weak = tuple(nm for nm, v, s in zip(model.names, values, std) if s > 0.5 * abs(v) and s > 1e-9)
+    if weak:
+        warnings.warn("the logs determine these parameters poorly (relative std > 0.5): " + ", ".join(weak)
+                      + ". Record a longer or richer motion (pipeline.py excite)", ExcitationWarning, stacklevel=2)
+
+    theta = None
+    compact = None
+    if form == "rigid":
+        K = np.asarray(start.base.K, float)
+        theta = np.asarray(start.theta, float) + np.linalg.pinv(K) @ (values - K @ np.asarray(start.theta, float))
+    else:
+        cm = start.model if hasattr(start, "model") and isinstance(start.model, CompactModel) else start
+        terms = tuple(ConfigTerm(t.joint, t.expr, float(values[3 * n + k])) for k, t in enumerate(cm.terms))
+        std_doc = {"inertia": std[0:3 * n:3].tolist(), "viscous": std[1:3 * n:3].tolist(),
+                   "coulomb": std[2:3 * n:3].tolist(),
+                   "terms": [{"joint": cm.joint_names[t.joint], "expr": t.expr, "std": float(std[3 * n + k])}
+                             for k, t in enumerate(cm.terms)],
+                   "method": "output-error"}
+        compact = CompactModel(cm.joint_names, values[0:3 * n:3].copy(), values[1:3 * n:3].copy(),
+                               values[2:3 * n:3].copy(), terms, cm.input_kind, std_doc)
+    say("done", 1, 1)
+    return OutputErrorResult(form, model.names, values, std, model.start.copy(), cov, theta, compact, rms,
+                             rms_start, ipopt, windows, eps, substeps, time.perf_counter() - t_start, weak,
+                             measurements=n_res)
+
+
+def _batches(windows: list[tuple[int, int, int]], periods: list[float],
+             batch: float | None) -> list[list[tuple[int, int, int]]]:
+    """Consecutive windows grouped into NLPs of about ``batch`` s of log each."""
+    total = sum(w[2] * periods[w[0]] for w in windows)
+    if batch is None or total <= batch * 1.05:
+        return [windows]
+    count = min(int(np.ceil(total / batch - 0.05)), len(windows))
+    return [[windows[i] for i in c] for c in np.array_split(np.arange(len(windows)), count) if len(c)]
+
+
+def _solve_batch(model: _Model, steps: dict[float, ca.Function], windows: list[tuple[int, int, int]],
+                 logs: Sequence[JointLog], periods: list[float], init: dict[int, np.ndarray], d_prior: np.ndarray,
+                 info_prior: np.ndarray, n: int, max_iter: int, tol: float, threads: int,
+                 jit: bool) -> dict[str, Any]:
+    """One multiple-shooting NLP over ``windows``, with the Gaussian prior
+    ``0.5 (delta - d_prior)' info_prior (delta - d_prior) / ANGLE_SCALE^2`` of earlier batches."""
+    npar = model.start.size
+    windows = sorted(windows, key=lambda w: periods[w[0]])  # the column order of X below
     Ntot = sum(w[2] for w in windows)
     delta = ca.MX.sym("delta", npar)
     X = ca.MX.sym("X", 2 * n, Ntot)
     Y = np.zeros((n, Ntot))
     X0 = np.zeros((2 * n, Ntot))
-    init = {a: _initial_states(log, periods[a]) for a, log in enumerate(logs)}
     g_parts, g_jac_parts, jac_parts, triplets = [], [], [], []
     n_g = 0
     col = 0
@@ -355,79 +445,44 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     g = ca.vertcat(*g_parts)
     jac_g = _assemble_jacobian(jac_parts, triplets, n, npar, n_g, npar + 2 * n * Ntot)
     resid = (X[:n, :] - ca.DM(Y)) / ANGLE_SCALE
-    f = 0.5 * ca.sumsqr(resid)
+    P = info_prior / ANGLE_SCALE ** 2
+    has_prior = bool(np.any(P))
+    dd = delta - ca.DM(d_prior)
+    f = 0.5 * ca.sumsqr(resid) + (0.5 * ca.mtimes([dd.T, ca.DM(P), dd]) if has_prior else 0)
     z = ca.vertcat(delta, ca.vec(X))
     lb_delta = np.where(np.isfinite(model.lower), (model.lower - model.start) / model.scale, -np.inf)
     lbx = np.concatenate([lb_delta, np.full(2 * n * Ntot, -np.inf)])
-    z0 = np.concatenate([np.zeros(npar), X0.T.ravel()])
+    d0 = np.maximum(d_prior, lb_delta)
+    z0 = np.concatenate([d0, X0.T.ravel()])
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
             "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 5,
             "ipopt.mu_strategy": "adaptive"}
-    # Gauss-Newton Hessian: the objective's own (constant, on the angles) without the
-    # constraints' curvature -- exact at a zero-residual optimum, and no second derivatives
-    # of the dynamics to build or evaluate (the bulk of the cost otherwise)
+    # Gauss-Newton Hessian: the objective's own (constant: the angles, and the prior)
+    # without the constraints' curvature -- exact at a zero-residual optimum, and no second
+    # derivatives of the dynamics to build or evaluate (the bulk of the cost otherwise)
     nz = npar + 2 * n * Ntot
     q_idx = npar + (np.arange(Ntot)[:, None] * 2 * n + np.arange(n)[None, :]).ravel()
-    Hc = ca.DM.triplet(q_idx.tolist(), q_idx.tolist(), ca.DM(np.full(q_idx.size, 1.0 / ANGLE_SCALE ** 2)), nz, nz)
+    rows, cols, vals = q_idx.tolist(), q_idx.tolist(), [1.0 / ANGLE_SCALE ** 2] * q_idx.size
+    if has_prior:
+        r, c = np.triu_indices(npar)
+        rows, cols, vals = r.tolist() + rows, c.tolist() + cols, P[r, c].tolist() + vals
+    Hc = ca.DM.triplet(rows, cols, ca.DM(vals), nz, nz)
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
     z_h, p_h = ca.MX.sym("z", nz), ca.MX.sym("p", 0)
     hess = ca.Function("hess_gn", [z_h, p_h, lam_f, lam_g], [lam_f * Hc],
                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     opts["hess_lag"] = hess
-    opts["jac_g"] = ca.Function("jac_g_custom", [z, ca.MX.sym("p", 0)], [ca.vertcat(*g_jac_parts), jac_g], ["x", "p"], ["g", "jac_g_x"])
+    opts["jac_g"] = ca.Function("jac_g_custom", [z, ca.MX.sym("p", 0)], [ca.vertcat(*g_jac_parts), jac_g],
+                                ["x", "p"], ["g", "jac_g_x"])
     if jit:
         opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
     solver = ca.nlpsol("output_error", "ipopt", {"x": z, "f": f, "g": g}, opts)
-    say("ipopt", 0, 1)
     sol = solver(x0=z0, lbx=lbx, ubx=np.full(lbx.size, np.inf), lbg=0, ubg=0)
     stats = solver.stats()
-    if verbose_timing:
-        print({k: round(v, 3) for k, v in stats.items() if k.startswith("t_wall")})
-    status = stats.get("return_status")
-    ipopt = {"status": status, "iterations": stats.get("iter_count"),
-             "success": status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
-    if not ipopt["success"]:
-        warnings.warn(f"output-error IPOPT stopped with {status!r} after {ipopt['iterations']} iterations",
-                      RuntimeWarning, stacklevel=2)
     z_opt = np.asarray(sol["x"]).ravel()
-    d_opt = z_opt[:npar]
-    values = model.start + model.scale * d_opt
     Xopt = z_opt[npar:].reshape(Ntot, 2 * n).T
-    res = Xopt[:n] - Y
-    rms = np.sqrt(np.mean(res ** 2, axis=1))
-    say("covariance", 0, 1)
-
-    # residual of the warm start: the start parameters' one-sample-ahead prediction error
-    rms_start = _start_rms(steps, windows, logs, periods, init, npar, n)
-
-    # Gauss-Newton covariance from the KKT matrix at the optimum
-    cov_delta = _covariance(steps, windows, logs, periods, Xopt, d_opt, n, npar, res,
-                            dof=res.size - npar - 2 * n * len(windows))
-    cov = cov_delta * np.outer(model.scale, model.scale)
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    weak = tuple(nm for nm, v, s in zip(model.names, values, std) if s > 0.5 * abs(v) and s > 1e-9)
-    if weak:
-        warnings.warn("the logs determine these parameters poorly (relative std > 0.5): " + ", ".join(weak)
-                      + ". Record a longer or richer motion (pipeline.py excite)", ExcitationWarning, stacklevel=2)
-
-    theta = None
-    compact = None
-    if form == "rigid":
-        K = np.asarray(start.base.K, float)
-        theta = np.asarray(start.theta, float) + np.linalg.pinv(K) @ (values - K @ np.asarray(start.theta, float))
-    else:
-        cm = start.model if hasattr(start, "model") and isinstance(start.model, CompactModel) else start
-        terms = tuple(ConfigTerm(t.joint, t.expr, float(values[3 * n + k])) for k, t in enumerate(cm.terms))
-        std_doc = {"inertia": std[0:3 * n:3].tolist(), "viscous": std[1:3 * n:3].tolist(),
-                   "coulomb": std[2:3 * n:3].tolist(),
-                   "terms": [{"joint": cm.joint_names[t.joint], "expr": t.expr, "std": float(std[3 * n + k])}
-                             for k, t in enumerate(cm.terms)],
-                   "method": "output-error"}
-        compact = CompactModel(cm.joint_names, values[0:3 * n:3].copy(), values[1:3 * n:3].copy(),
-                               values[2:3 * n:3].copy(), terms, cm.input_kind, std_doc)
-    say("done", 1, 1)
-    return OutputErrorResult(form, model.names, values, std, model.start.copy(), cov, theta, compact, rms,
-                             rms_start, ipopt, windows, eps, substeps, time.perf_counter() - t_start, weak)
+    return {"delta": z_opt[:npar], "X": Xopt, "windows": windows, "residual": Xopt[:n] - Y, "status": stats.get("return_status"),
+            "iterations": int(stats.get("iter_count", 0))}
 
 
 def _start_rms(steps, windows, logs, periods, init, npar, n) -> np.ndarray:
@@ -481,10 +536,11 @@ def _assemble_jacobian(parts, blocks, n, npar, n_g, nz) -> ca.MX:
     return ca.MX(sp, values[src.tolist()])
 
 
-def _covariance(steps, windows, logs, periods, Xopt, d_opt, n, npar, res, dof) -> np.ndarray:
-    """Gauss-Newton covariance of ``delta``: output sensitivities to (delta, window initial
-    state) propagated through the step Jacobians at the optimum; each window's initial state
-    is eliminated (Schur complement), so the cost is linear in the log's length."""
+def _information(steps, windows, logs, periods, Xopt, d_opt, n, npar) -> np.ndarray:
+    """(npar, npar) Gauss-Newton information ``sum S'S`` of ``delta`` over ``windows``: output
+    sensitivities to (delta, window initial state) propagated through the step Jacobians at
+    the optimum, each window's initial state eliminated (Schur complement), so the cost is
+    linear in the log's length. Times ``1 / sigma^2`` it is the inverse covariance."""
     info = np.zeros((npar, npar))
     col = 0
     jac_fns = {Ts: _step_jacobian(step, n, npar) for Ts, step in steps.items()}
@@ -505,5 +561,4 @@ def _covariance(steps, windows, logs, periods, Xopt, d_opt, n, npar, res, dof) -
         App, Apx, Axx = A[:npar, :npar], A[:npar, npar:], A[npar:, npar:]
         info += App - Apx @ np.linalg.solve(Axx, Apx.T)
         col += L
-    sigma2 = float(np.sum(res ** 2)) / max(dof, 1)
-    return sigma2 * np.linalg.pinv(info)
+    return info

@@ -31,7 +31,7 @@ import numpy as np
 from errors import ConfigError
 from ident.base_parameters import BaseParameters, base_parameters
 from ident.conditioning import Equations
-from ident.least_squares import LeastSquaresFit, RFactor, combine, solve
+from ident.least_squares import LeastSquaresFit, RFactor, combine, gaussian_factor, solve
 from ident.regressor import RegressorLayout, parameter_vector, regressor_chunks, regressor_layout
 from robot.model import RobotModel
 
@@ -223,6 +223,39 @@ def fit_rigid(robot: RobotModel, equations: list[Equations], input_gain: np.ndar
     theta, info = physically_consistent(total, base, layout, theta_cad, lifted, regularisation)
     cost = total.rss(base.of(theta)) / max(total.rows, 1)
     return RigidFit(layout, base, ls, theta, theta_cad, float(cost / max(ls_cost, 1e-300)), info, weights, unident)
+
+
+def refit_from_estimate(fit: RigidFit, beta: np.ndarray, cov: np.ndarray, rows: int, *, consistent: bool = True,
+                        regularisation: float = 1e-6) -> RigidFit:
+    """``fit`` with its base-parameter estimate replaced by ``beta`` (covariance ``cov``),
+    found another way (output error), and the physically consistent stage run on it.
+
+    The consistent set minimises the Mahalanobis distance to ``beta`` under ``cov`` (the
+    same IPOPT problem as for least squares, through :func:`ident.least_squares.gaussian_factor`).
+
+    Args:
+        fit: the least-squares fit (layout, base map, CAD prior, weights).
+        beta: (r,) base parameters; cov: (r, r) their covariance.
+        rows: measurements behind the estimate.
+    """
+    r = fit.base.r
+    beta = np.asarray(beta, float)
+    cov = np.asarray(cov, float)
+    info = np.linalg.pinv(cov)
+    dof = max(rows - r, 1)
+    total = gaussian_factor(beta, info, rows, float(dof))
+    s = np.linalg.svd(info, compute_uv=False)
+    condition = float(np.sqrt(s[0] / s[-1])) if s[-1] > 0 else np.inf
+    ls = LeastSquaresFit(beta.copy(), cov, float(dof), int(rows), condition)
+    lifted = fit.theta_cad + np.linalg.pinv(fit.base.K) @ (beta - fit.base.of(fit.theta_cad))
+    unident = tuple(fit.base.names[i] for i in np.nonzero(ls.std / np.maximum(np.abs(beta), 1e-12) > 1.0)[0]
+                    if ls.std[i] > 1e-6)
+    if not consistent:
+        return RigidFit(fit.layout, fit.base, ls, lifted, fit.theta_cad, 1.0, {"status": "skipped"}, fit.weights,
+                        unident)
+    theta, info_ipopt = physically_consistent(total, fit.base, fit.layout, fit.theta_cad, lifted, regularisation)
+    cost = total.rss(fit.base.of(theta)) / max(total.rss(beta), 1e-300)
+    return RigidFit(fit.layout, fit.base, ls, theta, fit.theta_cad, float(cost), info_ipopt, fit.weights, unident)
 
 
 def robot_with(robot: RobotModel, layout: RegressorLayout, theta: np.ndarray) -> RobotModel:

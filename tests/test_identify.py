@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import warnings
 import sys
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from ident.conditioning import Conditioning, condition
 from ident.identify import IdentifyRequest, identify, truth_comparison
 from ident.log_files import write_log
 from ident.model_file import read_model_file
+from ident.output_error import ExcitationWarning
 from ident.rigid_fit import fit_rigid, robot_with
 from ident.validation import errors, predict_rigid
 from robot import load_robot
@@ -186,13 +188,62 @@ def test_cli_refuses_bad_input_clearly(tmp_path):
     assert not (tmp_path / "m.json").exists()
 
 
-def test_output_error_method_is_recorded_in_model_json(tmp_path):
+def test_auto_method_picks_output_error_for_slow_angle_only_logs(tmp_path):
+    """A 16 ms angle-only log goes to output error (recorded in model.json with its reason);
+    the result is physically consistent, beats the least squares it started from, and
+    predicts held-out torque as well as the true parameters through the same pipeline."""
+    paths = {}
+    for name, seconds, seed, traj in (("train", 30.0, 5, EXCITATION), ("held", 15.0, 6, None)):
+        log, _ = simulate(SimulateRequest(duration=seconds, rate=62.5, noise=True, velocity=False, seed=seed,
+                                          trajectory=traj))
+        paths[name] = tmp_path / f"{name}.parquet"
+        write_log(log, paths[name])
+        if name == "held":
+            held_log = log
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        result = identify(IdentifyRequest(logs=(str(paths["train"]),), urdf=URDF, validate=str(paths["held"])))
+    source = result.model_file.source
+    assert source["method"] == "output-error" and source["method_requested"] == "auto"
+    assert "16 ms" in source["method_reason"]
+    assert set(source["output_error"]) == {"rigid"} and source["compact_method"] == "least-squares"
+    assert result.model_file.rigid_body["physically_consistent"]
+    t = result.truth
+    assert t["base_median_rel_error"] < 0.01 and t["base_median_rel_error"] < 0.5 * t["base_median_rel_error_ls"]
+    assert t["base_median_rel_error_consistent"] < 0.01
+    assert t["mass_matrix_median_rel_error"] < 0.01
+    # the reported std is the output-error one (smaller than least squares' on these logs)
+    std_oe = np.array(result.model_file.rigid_body["base_parameters"]["std"])
+    assert np.all(np.isfinite(std_oe)) and np.all(std_oe > 0)
+    # held-out torque prediction, against the true parameters through the same conditioning
+    assert result.validation.verdict == "pass" and result.validation.on == "held-out"
+    robot, eq, layout = result.robot, result.check, result.rigid.layout
+    truth = held_log.metadata["truth"]
+    theta_true = np.concatenate([truth["inertial_parameters"], truth["armature"], truth["viscous"], truth["coulomb"]])
+    gain = robot.actuators.input_gain
+    rmse_true, _ = errors(predict_rigid(robot, layout, theta_true, eq), eq.u * gain, eq.mask)
+    rmse_id, _ = errors(predict_rigid(robot, layout, result.rigid.theta, eq), eq.u * gain, eq.mask)
+    assert np.all(rmse_id <= 1.05 * rmse_true), rmse_id / rmse_true
+
+
+def test_explicit_output_error_refines_both_forms(tmp_path):
     log, _ = simulate(SimulateRequest(duration=20.0, rate=62.5, noise=True, velocity=False, seed=5,
                                       trajectory=EXCITATION))
     path = tmp_path / "log.parquet"
     write_log(log, path)
-    result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF, method="output-error"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF, method="output-error"))
     source = result.model_file.source
-    assert source["method"] == "output-error"
+    assert source["method"] == source["compact_method"] == "output-error"
     assert set(source["output_error"]) == {"rigid", "compact"}
-    assert result.truth["mass_matrix_median_rel_error"] < 0.05
+    assert result.model_file.compact.std["method"] == "output-error"
+
+
+def test_auto_method_keeps_least_squares_for_fast_logs_or_measured_velocity(logs):
+    from ident.identify import choose_method
+
+    assert choose_method([logs["noisy_1k"][1]])[0] == "least-squares"  # 1 kHz, angles only
+    assert choose_method([logs["eq19_16ms"][1]])[0] == "least-squares"  # 16 ms with a velocity column
+    assert choose_method([logs["noisy_16ms"][1]])[0] == "output-error"
+    assert choose_method([logs["noisy_16ms"][1]], "least-squares") == ("least-squares", "requested")

@@ -143,3 +143,34 @@ def test_little_excitation_warns(arm, noisy):
     short = replace(log, t=log.t[:k], q=log.q[:k], input=log.input[:k], extra={})
     with pytest.warns(ExcitationWarning, match="poorly"):
         identify_output_error(arm, [short], fit, max_iter=30)
+
+
+def test_batches_carry_the_earlier_ones_as_a_prior(arm, noisy):
+    """A log fitted batch after batch (bounded memory) gives the one-NLP estimate: each
+    batch's Gaussian prior (estimate and Gauss-Newton information) stands for the others."""
+    log, fit, oe, _ = noisy
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        split = identify_output_error(arm, [log], fit, friction_smoothing=0.01, window=5.0, batch=10.0)
+        whole = identify_output_error(arm, [log], fit, friction_smoothing=0.01, window=5.0, batch=None)
+    assert split.ipopt["batches"] == 2 and whole.ipopt["batches"] == 1
+    assert np.all(np.abs(split.values - whole.values) < 0.1 * whole.std), (split.values - whole.values) / whole.std
+    np.testing.assert_allclose(split.std, whole.std, rtol=0.05)
+
+
+def test_consistent_set_from_the_output_error_estimate(arm, noisy):
+    """The output-error estimate and its covariance go through the same physically
+    consistent stage as least squares; the consistent set stays within the estimate's noise."""
+    from ident.inertial_parameters import consistency_report
+    from ident.rigid_fit import refit_from_estimate
+
+    log, fit, oe, _ = noisy
+    refit = refit_from_estimate(fit, oe.values, oe.cov, oe.measurements)
+    assert refit.ipopt["success"]
+    np.testing.assert_array_equal(refit.beta, oe.values)
+    np.testing.assert_allclose(refit.ls.std, oe.std)
+    inertial = refit.theta[refit.layout.blocks["inertial"]]
+    assert not consistency_report(inertial, arm.body_names()).violations
+    # Mahalanobis distance of the consistent base parameters from the estimate: within noise
+    d = refit.beta_consistent - oe.values
+    assert d @ np.linalg.solve(oe.cov, d) < oe.values.size
