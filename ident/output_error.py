@@ -133,6 +133,11 @@ class _Model:
     scale: np.ndarray
     lower: np.ndarray
     accel: Callable[[Any, Any, Any, Any], Any]
+    #: the parameters ``accel`` takes, from the fitted ones (once per step: in the stages
+    #: it would be repeated, derivatives included, 4 times per RK4 step and substep)
+    expand: Callable[[Any], Any] = lambda p: p
+    #: (n,) s, ``inertia / viscous`` per joint at the start (inf without damping)
+    time_constants: np.ndarray = field(default_factory=lambda: np.array([np.inf]))
 
 
 def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: float) -> _Model:
@@ -159,14 +164,20 @@ def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: flo
     off = layout.blocks.get("offset")
     D = ca.DM(np.asarray(input_gain, float))
 
-    def accel(q, dq, u, beta):
-        theta = ca.DM(theta0) + ca.mtimes(ca.DM(lift), beta - ca.DM(beta_theta0))
+    def expand(beta):
+        return ca.DM(theta0) + ca.mtimes(ca.DM(lift), beta - ca.DM(beta_theta0))
+
+    def accel(q, dq, u, theta):
         tau = D * u - theta[visc] * dq - theta[coul] * ca.tanh(dq / eps)
         if off is not None:
             tau = tau - theta[off]
         return arm.forward_dynamics(q, dq, tau, theta[inertial], theta[arma])
 
-    return _Model(names, beta0, scale, lower, accel)
+    from ident.rigid_fit import robot_with
+
+    q_mid = np.zeros(n) if not np.all(np.isfinite(robot.lower_limits)) else 0.5 * (robot.lower_limits + robot.upper_limits)
+    inertia = np.diag(robot_with(robot, layout, theta0).mass_matrix(q_mid))
+    return _Model(names, beta0, scale, lower, accel, expand, _time_constants(inertia, theta0[visc]))
 
 
 def _compact_model(model: CompactModel, eps: float) -> _Model:
@@ -189,7 +200,27 @@ def _compact_model(model: CompactModel, eps: float) -> _Model:
             if terms else ca.DM.zeros(n)
         return (u - B * dq - C * ca.tanh(dq / eps) - c) / A
 
-    return _Model(tuple(names), start, scale, lower, accel)
+    return _Model(tuple(names), start, scale, lower, accel,
+                  time_constants=_time_constants(start[0:3 * n:3], start[1:3 * n:3]))
+
+
+def _time_constants(inertia: np.ndarray, viscous: np.ndarray) -> np.ndarray:
+    viscous = np.asarray(viscous, float)
+    return np.where(viscous > 0, np.asarray(inertia, float) / np.where(viscous > 0, viscous, 1.0), np.inf)
+
+
+def auto_substeps(time_constants: np.ndarray, Ts: float, max_substeps: int = 8) -> int:
+    """RK4 steps per sample: each at most 0.4 of the fastest mechanical time constant.
+
+    ``inertia / viscous`` is how fast a joint's velocity settles; RK4 follows such a decay
+    to 1e-4 per step at ``h = 0.4 tau`` (the paper's joint 3: 10 ms, so 4 steps per 16 ms
+    sample), and an undamped arm needs only the motion's own time scale (1 step). Fewer
+    steps make the NLP several times cheaper.
+    """
+    tau = float(np.min(time_constants)) if len(time_constants) else np.inf
+    if not np.isfinite(tau) or tau <= 0:
+        return 1
+    return int(np.clip(np.ceil(Ts / (0.4 * tau) - 1e-9), 1, max_substeps))
 
 
 # ------------------------------------------------------------------------------- NLP
@@ -198,13 +229,14 @@ def _step_function(m: _Model, n: int, Ts: float, substeps: int) -> ca.Function:
     x = ca.SX.sym("x", 2 * n)
     u = ca.SX.sym("u", n)
     delta = ca.SX.sym("delta", m.start.size)
-    p = ca.DM(m.start) + ca.DM(m.scale) * delta
+    p = m.expand(ca.DM(m.start) + ca.DM(m.scale) * delta)
+    p_sym = ca.SX.sym("p", p.shape[0])
     q_sym, dq_sym = ca.SX.sym("q", n), ca.SX.sym("dq", n)
-    acc = ca.Function("acc", [q_sym, dq_sym, u, delta], [m.accel(q_sym, dq_sym, u, p)])
+    acc = ca.Function("acc", [q_sym, dq_sym, u, p_sym], [m.accel(q_sym, dq_sym, u, p_sym)])
     h = Ts / substeps
 
     def f(z):
-        return ca.vertcat(z[n:], acc(z[:n], z[n:], u, delta))
+        return ca.vertcat(z[n:], acc(z[:n], z[n:], u, p))
 
     z = x
     for _ in range(substeps):
@@ -279,7 +311,8 @@ def _check_logs(logs: Sequence[JointLog], n: int, n_params: int) -> list[float]:
 
 def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: Any, *, form: str = "rigid",
                           input_gain: np.ndarray | None = None, window: float | None = 10.0,
-                          batch: float | None = 120.0, substeps: int = 4, friction_smoothing: float = 0.01,
+                          batch: float | None = 120.0, substeps: int | None = None,
+                          friction_smoothing: float = 0.01,
                           max_iter: int = 100, tol: float = 1e-8, threads: int = 2, jit: bool = False,
                           progress: Callable[[str, int, int], None] | None = None) -> OutputErrorResult:
     """Fit by output error (see the module docstring).
@@ -298,7 +331,7 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
             NLP carrying what the earlier ones found as a Gaussian prior (their estimate and
             Gauss-Newton information), so memory is bounded by one batch whatever the
             length; None: one NLP for everything.
-        substeps: RK4 steps per sample period.
+        substeps: RK4 steps per sample period; None: :func:`auto_substeps`.
         friction_smoothing: ``eps`` in ``tanh(dq / eps)``, rad/s.
         max_iter, tol: IPOPT's (per batch).
         threads: CPU threads for the shooting constraints.
@@ -329,6 +362,8 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     else:
         raise ConfigError(f"unknown form {form!r}; choose 'rigid' or 'compact'")
     periods = _check_logs(logs, n, model.start.size)
+    if substeps is None:
+        substeps = auto_substeps(model.time_constants, min(periods))
     windows = _windows(logs, window, min_samples=max(20, 2 * model.start.size))
     batches = _batches(windows, periods, batch)
     say = progress or (lambda stage, done, total: None)

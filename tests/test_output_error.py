@@ -174,3 +174,13 @@ def test_consistent_set_from_the_output_error_estimate(arm, noisy):
     # Mahalanobis distance of the consistent base parameters from the estimate: within noise
     d = refit.beta_consistent - oe.values
     assert d @ np.linalg.solve(oe.cov, d) < oe.values.size
+
+
+def test_rk4_substeps_follow_the_fastest_time_constant():
+    from ident.output_error import auto_substeps
+
+    # the paper's joint 3: 0.2 / 20 = 10 ms against 16 ms samples -> 4 steps of 4 ms
+    assert auto_substeps(np.array([0.19, 0.16, 0.01]), 0.016) == 4
+    assert auto_substeps(np.array([np.inf, np.inf]), 0.016) == 1  # undamped: the motion's own scale
+    assert auto_substeps(np.array([1e-5]), 0.016) == 8  # capped
+    assert auto_substeps(np.array([0.01]), 0.001) == 1
