@@ -171,10 +171,13 @@ def truth_comparison(fit: RigidFit, robot: RobotModel, identified: RobotModel, t
         m_err.append(np.linalg.norm(Mi - Mt) / np.linalg.norm(Mt))
         gt, gi = true_robot.gravity(q), identified.gravity(q)
         g_err.append(np.linalg.norm(gi - gt) / max(np.linalg.norm(gt), 1e-3))
-    friction = {}
+    friction, friction_abs = {}, {}
     for kind in ("viscous", "coulomb"):
         sl = layout.blocks[kind]
-        friction[kind] = (np.abs(fit.theta[sl] - theta_true[sl]) / np.maximum(np.abs(theta_true[sl]), 1e-12)).tolist()
+        err = np.abs(fit.theta[sl] - theta_true[sl])
+        friction_abs[kind] = err.tolist()
+        # relative where there is a friction to be relative to (a URDF without any: None)
+        friction[kind] = [float(e / abs(t)) if t != 0 else None for e, t in zip(err, theta_true[sl])]
     ls = start if start is not None else fit
     return {
         "base_median_rel_error": float(np.median(rel(fit.beta))),
@@ -184,6 +187,7 @@ def truth_comparison(fit: RigidFit, robot: RobotModel, identified: RobotModel, t
         "base_max_rel_error_ls": float(np.max(rel(ls.beta))),
         "base_parameters_compared": int(significant.sum()),
         "friction_rel_error": friction,
+        "friction_abs_error": friction_abs,
         "mass_matrix_median_rel_error": float(np.median(m_err)),
         "gravity_median_rel_error": float(np.median(g_err)),
         "note": "relative errors over base parameters whose true value exceeds 1e-4 in magnitude",
@@ -236,8 +240,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
     if method == "output-error":
         # starts from the least-squares estimates and replaces them: base parameters and
         # their covariance, then the same physically consistent stage (validation scores it)
-        from ident.output_error import identify_output_error
-        from ident.rigid_fit import refit_from_estimate
+        from ident.output_error import StiffModelError, identify_output_error
 
         def oe_progress(form: str) -> Callable[[str, int, int], None] | None:
             if progress is None:
@@ -245,8 +248,18 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
             return lambda stage, done, total: progress(f"output error, {form}", done, total) \
                 if stage == "batch" else None
 
-        oe_rigid = identify_output_error(robot, logs, rigid, form="rigid", input_gain=gains[0],
-                                         progress=oe_progress("rigid"))
+        try:
+            oe_rigid = identify_output_error(robot, logs, rigid, form="rigid", input_gain=gains[0],
+                                             progress=oe_progress("rigid"))
+        except StiffModelError as exc:
+            if request.method != "auto":
+                raise
+            method, method_reason = "least-squares", f"output error refused: {exc}"
+            if request.consistent:  # the fit above skipped its consistent stage for output error
+                rigid = rigid_ls = fit_rigid(robot, train, gains[0], offset=request.offset, consistent=True)
+    if method == "output-error":
+        from ident.rigid_fit import refit_from_estimate
+
         rigid = refit_from_estimate(rigid, oe_rigid.values, oe_rigid.cov, oe_rigid.measurements,
                                     consistent=request.consistent)
         output_error = {"rigid": oe_rigid.to_dict()}

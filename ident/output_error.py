@@ -138,6 +138,8 @@ class _Model:
     expand: Callable[[Any], Any] = lambda p: p
     #: (n,) s, ``inertia / viscous`` per joint at the start (inf without damping)
     time_constants: np.ndarray = field(default_factory=lambda: np.array([np.inf]))
+    #: (n,) s, ``eps inertia / coulomb``: how fast ``tanh(dq / eps)`` acts near rest
+    friction_time_constants: np.ndarray = field(default_factory=lambda: np.array([np.inf]))
 
 
 def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: float) -> _Model:
@@ -177,7 +179,8 @@ def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: flo
 
     q_mid = np.zeros(n) if not np.all(np.isfinite(robot.lower_limits)) else 0.5 * (robot.lower_limits + robot.upper_limits)
     inertia = np.diag(robot_with(robot, layout, theta0).mass_matrix(q_mid))
-    return _Model(names, beta0, scale, lower, accel, expand, _time_constants(inertia, theta0[visc]))
+    return _Model(names, beta0, scale, lower, accel, expand, _time_constants(inertia, theta0[visc]),
+                  _time_constants(eps * inertia, theta0[coul]))
 
 
 def _compact_model(model: CompactModel, eps: float) -> _Model:
@@ -201,7 +204,8 @@ def _compact_model(model: CompactModel, eps: float) -> _Model:
         return (u - B * dq - C * ca.tanh(dq / eps) - c) / A
 
     return _Model(tuple(names), start, scale, lower, accel,
-                  time_constants=_time_constants(start[0:3 * n:3], start[1:3 * n:3]))
+                  time_constants=_time_constants(start[0:3 * n:3], start[1:3 * n:3]),
+                  friction_time_constants=_time_constants(eps * start[0:3 * n:3], start[2:3 * n:3]))
 
 
 def _time_constants(inertia: np.ndarray, viscous: np.ndarray) -> np.ndarray:
@@ -209,18 +213,39 @@ def _time_constants(inertia: np.ndarray, viscous: np.ndarray) -> np.ndarray:
     return np.where(viscous > 0, np.asarray(inertia, float) / np.where(viscous > 0, viscous, 1.0), np.inf)
 
 
-def auto_substeps(time_constants: np.ndarray, Ts: float, max_substeps: int = 8) -> int:
-    """RK4 steps per sample: each at most 0.4 of the fastest mechanical time constant.
+class StiffModelError(ConfigError):
+    """The model is too stiff for a fixed-step RK4 at this sample rate (output error)."""
 
-    ``inertia / viscous`` is how fast a joint's velocity settles; RK4 follows such a decay
-    to 1e-4 per step at ``h = 0.4 tau`` (the paper's joint 3: 10 ms, so 4 steps per 16 ms
-    sample), and an undamped arm needs only the motion's own time scale (1 step). Fewer
-    steps make the NLP several times cheaper.
+
+def auto_substeps(time_constants: np.ndarray, Ts: float, max_substeps: int = 8,
+                  friction_time_constants: np.ndarray | None = None) -> int:
+    """RK4 steps per sample, from the model's fastest time constants.
+
+    * ``inertia / viscous`` is how fast a joint's velocity settles; RK4 follows such a decay
+      to 1e-4 per step at ``h = 0.4 tau`` (the paper's joint 3: 10 ms, so 4 steps per 16 ms
+      sample); an undamped arm needs only the motion's own time scale (1 step).
+    * ``eps inertia / coulomb`` is the time constant of the smooth friction near rest; it
+      acts only within ``|dq| < eps``, so it needs stability there, not accuracy:
+      ``h <= 1.5 tau`` (RK4 is stable to 2.8).
+
+    Raises:
+        StiffModelError: more than ``max_substeps`` would be needed (a joint with large
+            Coulomb friction on a light link: the UR5's wrist at 16 ms needs ~150).
     """
-    tau = float(np.min(time_constants)) if len(time_constants) else np.inf
-    if not np.isfinite(tau) or tau <= 0:
-        return 1
-    return int(np.clip(np.ceil(Ts / (0.4 * tau) - 1e-9), 1, max_substeps))
+    def need(tau: np.ndarray | None, fraction: float) -> int:
+        t = float(np.min(tau)) if tau is not None and len(tau) else np.inf
+        return 1 if not np.isfinite(t) or t <= 0 else int(np.ceil(Ts / (fraction * t) - 1e-9))
+
+    viscous = need(time_constants, 0.4)
+    friction = need(friction_time_constants, 1.5)
+    n = max(viscous, friction, 1)
+    if n > max_substeps:
+        which = "the smooth Coulomb friction near rest" if friction >= viscous else "the viscous damping"
+        tau = np.min(friction_time_constants if friction >= viscous else time_constants)
+        raise StiffModelError(f"output error would need {n} RK4 steps per {1e3 * Ts:g} ms sample (at most "
+                              f"{max_substeps}): {which} has a {1e3 * tau:.3g} ms time constant; use least squares, "
+                              f"a larger friction_smoothing or a faster log")
+    return n
 
 
 # ------------------------------------------------------------------------------- NLP
@@ -339,6 +364,7 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
 
     Raises:
         ConfigError: no input, uneven sampling, a log too short or a joint that does not move.
+        StiffModelError: ``substeps=None`` and the model needs too many (:func:`auto_substeps`).
 
     Warns:
         ExcitationWarning: parameters whose relative standard deviation exceeds 0.5.
@@ -363,7 +389,8 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
         raise ConfigError(f"unknown form {form!r}; choose 'rigid' or 'compact'")
     periods = _check_logs(logs, n, model.start.size)
     if substeps is None:
-        substeps = auto_substeps(model.time_constants, min(periods))
+        substeps = auto_substeps(model.time_constants, min(periods),
+                                 friction_time_constants=model.friction_time_constants)
     windows = _windows(logs, window, min_samples=max(20, 2 * model.start.size))
     batches = _batches(windows, periods, batch)
     say = progress or (lambda stage, done, total: None)

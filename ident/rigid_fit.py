@@ -110,8 +110,13 @@ def _weights(per_log: list[list[RFactor]], r: int) -> tuple[list[tuple[RFactor, 
     return pairs, weights
 
 
-def _scales(theta_cad: np.ndarray, layout: RegressorLayout) -> np.ndarray:
-    """Typical size of each parameter, for the regulariser (no units left in the penalty)."""
+def _scales(theta_cad: np.ndarray, layout: RegressorLayout, theta_start: np.ndarray | None = None) -> np.ndarray:
+    """Typical size of each parameter, for the regulariser (no units left in the penalty).
+
+    Actuator parameters take the larger of their CAD value and the data's estimate
+    ``theta_start``: a URDF without friction (zero) must not make friction's scale tiny,
+    or the regulariser pulls a well-determined friction toward zero (by several percent on
+    the UR5, whose URDF has none)."""
     s = np.empty(layout.p)
     inertial = theta_cad[layout.blocks["inertial"]].reshape(-1, 10)
     for b, body in enumerate(inertial):
@@ -121,6 +126,8 @@ def _scales(theta_cad: np.ndarray, layout: RegressorLayout) -> np.ndarray:
         sl = layout.blocks.get(kind)
         if sl is not None:
             s[sl] = np.maximum(np.abs(theta_cad[sl]), 1e-2)
+            if theta_start is not None:
+                s[sl] = np.maximum(s[sl], np.abs(theta_start[sl]))
     return s
 
 
@@ -139,7 +146,7 @@ def physically_consistent(total: RFactor, base: BaseParameters, layout: Regresso
     beta = ca.mtimes(ca.DM(base.K), theta)
     rows = max(total.rows, 1)
     data = ca.sumsqr(ca.mtimes(ca.DM(total.R), ca.vertcat(beta, -1))) / rows
-    scale = _scales(theta_cad, layout)
+    scale = _scales(theta_cad, layout, theta_start)
     prior = ca.sumsqr((theta - ca.DM(theta_cad)) / ca.DM(scale))
     # A body the data push to the boundary of the consistent set (a rod without inertia
     # about its axis) sends a log-diagonal entry d_i to -inf; a tiny pull on d_i keeps it a

@@ -90,15 +90,18 @@ def _identification(out: Path) -> list[str]:
     if truth:
         lines += ["Against the simulator's true parameters (the log's metadata):", ""]
         lines += _table(["quantity", "error"], [
+            *([[f"base parameters, median relative error ({model.get('source', {}).get('method', '?')})",
+                f"{100 * truth['base_median_rel_error']:.3f} %"]]
+              if "base_median_rel_error" in truth and model.get("source", {}).get("method") != "least-squares" else []),
             ["base parameters, median relative error (least squares)", f"{100 * truth['base_median_rel_error_ls']:.3f} %"],
             ["base parameters, median relative error (physically consistent)",
              f"{100 * truth['base_median_rel_error_consistent']:.3f} %"],
             ["M(q), median relative error", f"{100 * truth['mass_matrix_median_rel_error']:.3f} %"],
             ["g(q), median relative error", f"{100 * truth['gravity_median_rel_error']:.3f} %"],
             ["viscous friction, relative error per joint",
-             ", ".join(f"{100 * e:.2f} %" for e in truth["friction_rel_error"]["viscous"])],
+             ", ".join(f"{100 * e:.2f} %" if e is not None else "n/a" for e in truth["friction_rel_error"]["viscous"])],
             ["Coulomb friction, relative error per joint",
-             ", ".join(f"{100 * e:.2f} %" for e in truth["friction_rel_error"]["coulomb"])],
+             ", ".join(f"{100 * e:.2f} %" if e is not None else "n/a" for e in truth["friction_rel_error"]["coulomb"])],
         ])
     base = rb.get("base_parameters")
     if base:

@@ -187,11 +187,33 @@ def random_fourier_trajectory(q0: np.ndarray, harmonics: int = 5, period: float 
 class TrajectoryTracker:
     """A simple joint-space tracker for recording excitation logs (not an MFCS).
 
-    ``u = u_ff(q_d, dq_d, ddq_d) + Kp (q_d - q) + Kd (dq_d - dq_hat)`` with the model
-    feedforward of eq. 15 (without ``g``, which eq. 16 cancels) and ``dq_hat`` the backward
-    difference of the measured angles through a first-order low-pass at ``3 bandwidth``
-    (a raw difference of potentiometer angles would put their noise into the input).
-    Gains give a closed-loop bandwidth of ``bandwidth`` rad/s on the diagonal inertia at ``q0``.
+    ``u = u_ff + D^-1 [ M(q_d) w^2 (q_d - q) + Kd (dq_d_hat - dq_hat) ]``, where
+
+    * ``u_ff`` is the model feedforward of eq. 15 (without ``g``, which eq. 16 cancels)
+      evaluated at the middle of the hold interval ``t_k + Ts / 2``: the held input
+      stands for the average of the torque over ``[t_k, t_{k+1})``;
+    * the feedback is computed-torque-like: scheduled on the full inertia ``M(q_d)`` of the
+      reference (smooth, noise-free), every joint's error then obeys the same
+      ``e'' + 2 zeta w e' + w^2 e = 0`` whatever the coupling. A diagonal gain on
+      ``diag M(q0)`` does not: on an arm with strong inertial coupling or a large change of
+      inertia over the motion (the UR5: ``M23 = 1.5`` against ``M33 = 0.84`` at home) the
+      stiffness seen along some direction is several times the design's, ``w Ts`` leaves the
+      sampled loop's stable range: at 16 ms the UR5's loop oscillated and saturated on 22-63 %
+      of samples (10 seeds), and its logs identified the base parameters only within 32-76 %;
+    * ``Kd = 2 zeta w M(q_d) - K`` (the plant's viscous damping already provides ``K``),
+      projected onto the positive semidefinite matrices;
+    * ``dq_hat`` is the backward difference of the measured angles through a first-order
+      low-pass at ``3 w`` (a raw difference of potentiometer angles would put their noise
+      into the input), and ``dq_d_hat`` the *same* estimator applied to the reference
+      angles: comparing the lagged estimate with the exact reference velocity turns the
+      estimator's lag (about ``Ts / 2 + 1 / (3 w)``, 44 ms at 16 ms) into a spurious error
+      ``Kd ddq_d lag`` that, at 16 ms, was most of the tracking error (UR5: 10 mrad rms, 1-2
+      without it; the paper's arm on its designed excitation: 3.9 mrad, 0.2 without it).
+
+    The bandwidth is ``w = min(10, 0.15 / Ts)`` rad/s: ``w Ts`` small enough that the sampled
+    loop (zero-order hold, differenced velocity, its filter) stays well damped; the
+    trajectory's feedforward is kept within a margin of the input limit
+    (:func:`fit_to_limits`), which leaves the feedback the rest.
     """
 
     plant: Plant
@@ -202,23 +224,33 @@ class TrajectoryTracker:
 
     def reset(self, q0: np.ndarray) -> None:
         Ts = self.sample_period
-        w = self.bandwidth or min(10.0, 0.15 / Ts)  # keep w Ts small: the loop is sampled
-        m = np.diag(self.plant.mass_matrix(self.trajectory.q0))
-        D = self.plant.input_gain
-        self.kp = m * w**2 / D
-        self.kd = np.maximum(2 * self.damping_ratio * m * w - self.plant.viscous, 0.0) / D
+        self.w = self.bandwidth or min(10.0, 0.15 / Ts)  # keep w Ts small: the loop is sampled
         self._q_prev = np.asarray(q0, float).copy()
         self._dq_hat = np.zeros_like(self._q_prev)
-        self._alpha = Ts / (Ts + 1.0 / (3.0 * w))
+        self._qd_prev = self.trajectory.sample(0.0)[0]
+        self._dqd_hat = np.zeros_like(self._q_prev)
+        self._alpha = Ts / (Ts + 1.0 / (3.0 * self.w))
+
+    def gains(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Kp, Kd)`` (n, n) in input units per rad and per rad/s at configuration ``q``."""
+        p, w = self.plant, self.w
+        M = p.mass_matrix(q)
+        Kd = 2.0 * self.damping_ratio * w * M - np.diag(p.viscous)
+        ev, V = np.linalg.eigh(0.5 * (Kd + Kd.T))
+        Kd = (V * np.maximum(ev, 0.0)) @ V.T
+        D = p.input_gain[:, None]
+        return w**2 * M / D, Kd / D
 
     def step(self, k: int, t: float, q_meas: np.ndarray) -> np.ndarray:
-        qd, dqd, ddqd = self.trajectory.sample(t)
+        Ts = self.sample_period
+        qd = self.trajectory.sample(t)[0]
         if k > 0:
-            raw = (q_meas - self._q_prev) / self.sample_period
-            self._dq_hat = self._dq_hat + self._alpha * (raw - self._dq_hat)
-        dq_hat = self._dq_hat
-        self._q_prev = q_meas.copy()
+            self._dq_hat = self._dq_hat + self._alpha * ((q_meas - self._q_prev) / Ts - self._dq_hat)
+            self._dqd_hat = self._dqd_hat + self._alpha * ((qd - self._qd_prev) / Ts - self._dqd_hat)
+        self._q_prev, self._qd_prev = q_meas.copy(), qd.copy()
         p = self.plant
-        tau_ff = p.inverse_dynamics(qd, dqd, ddqd) - p.gravity(qd)
-        tau_ff += p.viscous * dqd + p.coulomb * np.tanh(dqd / 1e-2)
-        return tau_ff / p.input_gain + self.kp * (qd - q_meas) + self.kd * (dqd - dq_hat)
+        qm, dqm, ddqm = self.trajectory.sample(t + 0.5 * Ts)
+        tau_ff = p.inverse_dynamics(qm, dqm, ddqm) - p.gravity(qm)
+        tau_ff += p.viscous * dqm + p.coulomb * np.tanh(dqm / 1e-2)
+        kp, kd = self.gains(qd)
+        return tau_ff / p.input_gain + kp @ (qd - q_meas) + kd @ (self._dqd_hat - self._dq_hat)

@@ -8,7 +8,7 @@ metadata holds the truth (the plant's parameters) so identification can be score
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +46,10 @@ class SimulateRequest:
         delay: one-sample computation delay.
         static_ratio: breakaway over sliding friction.
         physics_dt: s, the largest integration step.
+        viscous, coulomb: (n,) the plant's viscous (N m s/rad, or per input unit's torque)
+            and sliding Coulomb friction (N m) instead of the URDF's ``<dynamics>`` values
+            (e.g. to give a third-party arm whose URDF has none, like the UR5 of
+            example-robot-data, a friction to identify); ``--plant urdf`` only.
     """
 
     urdf: str = str(DEFAULT_URDF)
@@ -64,6 +68,8 @@ class SimulateRequest:
     physics_dt: float = 1e-3
     harmonics: int = 5
     period: float = 10.0
+    viscous: tuple[float, ...] | None = None
+    coulomb: tuple[float, ...] | None = None
 
 
 def build_plant(robot: RobotModel, kind: str, payload: float = 0.0, inertia_scale: float = 1.0,
@@ -82,6 +88,26 @@ def build_plant(robot: RobotModel, kind: str, payload: float = 0.0, inertia_scal
     raise ConfigError(f"unknown plant {kind!r}; choose 'urdf' or 'eq19'")
 
 
+def _with_friction(robot: RobotModel, request: SimulateRequest) -> RobotModel:
+    """``robot`` with the request's viscous and Coulomb friction, if it gives any."""
+    if request.viscous is None and request.coulomb is None:
+        return robot
+    if request.plant != "urdf":
+        raise ConfigError("viscous and coulomb friction overrides apply to --plant urdf only")
+    values = {}
+    for name in ("viscous", "coulomb"):
+        given = getattr(request, name)
+        if given is None:
+            values[name] = getattr(robot.actuators, name).copy()
+            continue
+        arr = np.asarray(given, float)
+        if arr.shape != (robot.n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise ConfigError(f"{name} friction {list(given)}: give {robot.n} finite values >= 0, one per joint "
+                              f"of {robot.name}")
+        values[name] = arr
+    return robot.with_actuators(replace(robot.actuators, **values))
+
+
 def _file_sha256(path: Path | None) -> str | None:
     if path is None or not Path(path).is_file():
         return None
@@ -94,7 +120,7 @@ def simulate(request: SimulateRequest, progress: bool = False) -> tuple[JointLog
         raise ConfigError(f"--rate {request.rate:g} Hz: choose between 1 and 10000 Hz (the paper's arm: 62.5)")
     if request.duration <= 0:
         raise ConfigError(f"--duration {request.duration} s must be > 0")
-    robot = load_robot(request.urdf)
+    robot = _with_friction(load_robot(request.urdf), request)
     plant = build_plant(robot, request.plant, request.payload, request.inertia_scale, request.static_ratio)
     Ts = 1.0 / request.rate
     alpha = request.gravity_compensation

@@ -14,7 +14,7 @@ from errors import ConfigError
 from ident.casadi_dynamics import aba_function, rnea_function
 from ident.compact_fit import fit_compact, read_terms
 from ident.conditioning import condition
-from ident.output_error import ExcitationWarning, identify_output_error
+from ident.output_error import ExcitationWarning, StiffModelError, identify_output_error
 from ident.rigid_fit import fit_rigid
 from sim.simulate import SimulateRequest, simulate
 
@@ -182,5 +182,11 @@ def test_rk4_substeps_follow_the_fastest_time_constant():
     # the paper's joint 3: 0.2 / 20 = 10 ms against 16 ms samples -> 4 steps of 4 ms
     assert auto_substeps(np.array([0.19, 0.16, 0.01]), 0.016) == 4
     assert auto_substeps(np.array([np.inf, np.inf]), 0.016) == 1  # undamped: the motion's own scale
-    assert auto_substeps(np.array([1e-5]), 0.016) == 8  # capped
     assert auto_substeps(np.array([0.01]), 0.001) == 1
+    # the smooth friction near rest needs stability only: the paper's joint 3 (eps M / F =
+    # 0.01 * 0.02 / 0.035 = 5.7 ms) does not add steps; a light wrist with large friction refuses
+    assert auto_substeps(np.array([0.19, 0.16, 0.01]), 0.016, friction_time_constants=np.array([0.3, 0.2, 5.7e-3])) == 4
+    with pytest.raises(StiffModelError, match="smooth Coulomb friction near rest"):
+        auto_substeps(np.array([0.01]), 0.016, friction_time_constants=np.array([6.7e-5]))
+    with pytest.raises(StiffModelError, match="viscous"):
+        auto_substeps(np.array([1e-5]), 0.016)
