@@ -8,6 +8,10 @@ Prints per method the median relative base-parameter error, the per-joint viscou
 Coulomb errors (with output error's own predicted relative std) and the wall time, then
 medians over seeds and the empirical spread of the errors against the predicted std.
 
+``--ur5`` adds the UR5 of example-robot-data (60 s at 16 ms, noise, no velocity; its URDF has
+no friction, so the base parameters only), and the same UR5 with joint friction, where
+output error refuses (too stiff for RK4 at 16 ms) and ``auto`` keeps least squares.
+
 ``--memory`` also fits logs of growing length (each in its own process, ``batch`` s per
 NLP) and prints the peak resident memory: bounded by one batch, not by the log.
 
@@ -66,11 +70,40 @@ def memory_child(path: str, batch: float) -> None:
           f"{oe.seconds:6.1f} s wall, peak RSS {peak / 1e3:6.0f} MB (before the fit {before / 1e3:4.0f} MB)")
 
 
+def ur5_section() -> None:
+    from ident.output_error import StiffModelError
+
+    ur5 = load_robot("example:ur5")
+    print("UR5 (example-robot-data), 60 s at 16 ms, potentiometer noise, no velocity, closed loop, seed 0")
+    for label, friction in (("stock URDF (no friction)", {}),
+                            ("with joint friction", {"viscous": (5.0, 5.0, 3.0, 1.0, 1.0, 1.0),
+                                                     "coulomb": (6.0, 6.0, 4.0, 1.5, 1.5, 1.5)})):
+        log = simulate(SimulateRequest(urdf="example:ur5", plant="urdf", rate=62.5, noise=True, velocity=False,
+                                       duration=60.0, seed=0, **friction))[0]
+        gain = np.ones(ur5.n)
+        fit = fit_rigid(ur5, [condition(log)], gain, consistent=False)
+        truth = log.metadata["truth"]
+        theta = np.concatenate([truth["inertial_parameters"], truth["armature"], truth["viscous"], truth["coulomb"]])
+        bt = fit.base.of(theta)
+        sig = np.abs(bt) > 1e-4
+        med = lambda beta: float(np.median(np.abs(beta - bt)[sig] / np.abs(bt[sig])))  # noqa: E731
+        line = f"  {label:26s}: least squares {med(fit.beta):6.2%}"
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ExcitationWarning)
+                oe = identify_output_error(ur5, [log], fit, input_gain=gain)
+            line += f", output error {med(oe.values):6.2%} ({oe.seconds:.0f} s, {oe.substeps} RK4 step(s) per sample)"
+        except StiffModelError as exc:
+            line += f", output error refused: {exc}"
+        print(line)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[3, 4, 5])
     parser.add_argument("--duration", type=float, default=60.0)
     parser.add_argument("--memory", action="store_true", help="peak memory against log length")
+    parser.add_argument("--ur5", action="store_true", help="also the UR5 (third-party arm)")
     parser.add_argument("--batch", type=float, default=60.0, help="s per NLP for --memory")
     parser.add_argument("--memory-child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -117,6 +150,8 @@ def main() -> None:
     z = np.concatenate(z_scores)
     print(f"  output error (estimate - truth) / predicted std over all seeds and base parameters: "
           f"rms {np.sqrt(np.mean(z ** 2)):.2f} (1 if the std is right), median |z| {np.median(np.abs(z)):.2f} (0.67)")
+    if args.ur5:
+        ur5_section()
     if args.memory:
         import tempfile
 
