@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 
 import sim.simulate  # noqa: E402
-from ident.conditioning import condition  # noqa: E402
+from ident.conditioning import condition, condition_long  # noqa: E402
 from ident.identify import IdentifyRequest, identify  # noqa: E402
 from ident.log import JointLog  # noqa: E402
 from ident.log_files import write_log  # noqa: E402
@@ -249,11 +249,11 @@ def main() -> None:
         log_bytes = sum(a.nbytes for a in (big.t, big.q, big.dq, big.input))
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
         t0 = time.perf_counter()
-        eq_big = condition(big)
+        eq_big = condition_long(big)  # conditioned piece by piece as the fit reads it
         fit_big = fit_rigid(robot, [eq_big], robot.actuators.input_gain, consistent=True)
         wall_big = time.perf_counter() - t0
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-        stacked = eq_big.mask.sum() * fit_big.base.r * 8
+        stacked = eq_big.n_equations * fit_big.base.r * 8
         print(f"  {args.long:,} samples: fit in {wall_big:.0f} s; process peak {peak / 1e9:.2f} GB "
               f"(was {before / 1e9:.2f} GB before; the log itself {log_bytes / 1e9:.2f} GB); a stacked "
               f"regressor alone would be {stacked / 1e9:.1f} GB")

@@ -20,7 +20,7 @@ import numpy as np
 
 from atomic_io import read_json
 from errors import ConfigError
-from ident.conditioning import Equations
+from ident.conditioning import ChunkedEquations, Equations, pieces
 from ident.least_squares import RFactor, combine, solve
 from robot.compact import CompactModel, ConfigTerm, evaluate_expressions
 
@@ -68,15 +68,14 @@ def _columns(eq: Equations, i: int, exprs: list[str]) -> np.ndarray:
     return base
 
 
-def compact_factors(eq: Equations, terms: dict[str, list[str]], joint_names: tuple[str, ...]) -> list[RFactor]:
-    """One R factor per joint for one log's equations."""
-    out = []
-    for i, name in enumerate(joint_names):
-        exprs = terms.get(name, [])
-        f = RFactor(3 + len(exprs))
-        m = eq.mask[:, i]
-        f.add(_columns(eq, i, exprs)[m], eq.u[m, i])
-        out.append(f)
+def compact_factors(eq: "Equations | ChunkedEquations", terms: dict[str, list[str]],
+                    joint_names: tuple[str, ...]) -> list[RFactor]:
+    """One R factor per joint for one log's equations (a long log's piece by piece)."""
+    out = [RFactor(3 + len(terms.get(name, []))) for name in joint_names]
+    for piece in pieces(eq):
+        for i, name in enumerate(joint_names):
+            m = piece.mask[:, i]
+            out[i].add(_columns(piece, i, terms.get(name, []))[m], piece.u[m, i])
     return out
 
 

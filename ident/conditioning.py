@@ -24,7 +24,7 @@ shows its effect (``tests/test_conditioning.py``):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -186,3 +186,91 @@ def condition(log: JointLog, options: Conditioning = Conditioning(), source: str
     lo, hi = ends
     mask = (np.abs(lo) > options.min_speed) & (np.abs(hi) > options.min_speed) & (np.sign(lo) == np.sign(hi))
     return Equations(t_e, q_e, dq_e, ddq_e, np.asarray(u_e, float), mask, source, cutoff, velocity_source, u_low_e)
+
+
+#: samples per piece of a long log (:class:`ChunkedEquations`); logs up to this are conditioned whole
+CHUNK_SAMPLES = 1_000_000
+
+
+@dataclass(frozen=True)
+class ChunkedEquations:
+    """A long log's equations, conditioned piece by piece each time they are iterated.
+
+    Memory is ``O(chunk)`` beyond the log itself: each piece is filtered with ``margin``
+    samples of the log on either side (the zero-phase filter's and the spline's edge
+    effects die out there) and only its own equations are kept, so the pieces join into
+    :func:`condition` of the whole log (to the filter's transient, 1e-9 relative; a test
+    compares them). The fits take these wherever they take :class:`Equations`.
+
+    Attributes:
+        log: the log (held, not copied).
+        options: the conditioning, with ``cutoff_hz`` fixed (chosen once, on the start).
+        source: the log's name, for messages.
+        chunk: equations per piece.
+        cutoff_hz: the filter cutoff used.
+        velocity_source: ``"log"`` or ``"differentiated"``.
+    """
+
+    log: JointLog
+    options: Conditioning
+    source: str
+    chunk: int
+    cutoff_hz: float
+    velocity_source: str
+
+    @property
+    def margin(self) -> int:
+        fs = 1.0 / sample_period(self.log, self.source)
+        settle = 20.0 * fs / self.cutoff_hz if self.cutoff_hz > 0 else 0.0  # 4th-order Butterworth: e^-50 in 20 periods
+        return int(np.ceil(max(settle, 50.0)))
+
+    def __iter__(self):
+        log, N = self.log, self.log.n_samples
+        Ts = sample_period(log, self.source)
+        n_trim = int(round(self.options.trim / Ts))
+        first, end = n_trim, (N - 1 - n_trim if self.options.hold == "zoh" else N - n_trim)
+        piece = replace(self.options, trim=0.0)
+        pad = self.margin
+        for a in range(first, end, self.chunk):
+            b = min(a + self.chunk, end)
+            s0, s1 = max(a - pad, 0), min(b + pad + 1, N)
+            sub = JointLog(log.t[s0:s1], log.q[s0:s1], log.joint_names,
+                           None if log.input is None else log.input[s0:s1], log.input_kind,
+                           None if log.dq is None else log.dq[s0:s1], metadata=log.metadata)
+            eq = condition(sub, piece, self.source)
+            keep = slice(a - s0, b - s0)  # with trim 0, equation j of the piece is interval s0 + j
+            yield Equations(eq.t[keep], eq.q[keep], eq.dq[keep], eq.ddq[keep], eq.u[keep], eq.mask[keep],
+                            self.source, self.cutoff_hz, self.velocity_source,
+                            None if eq.u_lowpass is None else eq.u_lowpass[keep])
+
+    @property
+    def n_equations(self) -> int:
+        """Equations used (one pass over the log)."""
+        return sum(eq.n_equations for eq in self)
+
+    def first(self) -> Equations:
+        """The first piece (validation on training data of a long log scores this part)."""
+        return next(iter(self))
+
+
+def condition_long(log: JointLog, options: Conditioning = Conditioning(), source: str = "log",
+                   chunk: int = CHUNK_SAMPLES) -> "Equations | ChunkedEquations":
+    """:func:`condition` for a log of any length: whole up to ``chunk`` samples, else lazily
+    in pieces (:class:`ChunkedEquations`), so a 10-million-sample log is fitted without
+    copies of itself."""
+    if log.n_samples <= chunk:
+        return condition(log, options, source)
+    if log.input is None:
+        raise ConfigError(f"{source}: the log has no input column (tau1.. or v1..); identification needs it")
+    Ts = sample_period(log, source)
+    head = log.q[: min(log.n_samples, 1 << 20)]  # the noise floor needs no more than a million samples
+    cutoff = auto_cutoff(head, 1.0 / Ts) if options.cutoff_hz is None else float(options.cutoff_hz)
+    if options.velocity == "log" and log.dq is None:
+        raise ConfigError(f"{source}: velocity='log' but the log has no dq columns")
+    velocity = "log" if log.dq is not None and options.velocity in ("auto", "log") else "differentiated"
+    return ChunkedEquations(log, replace(options, cutoff_hz=cutoff), source, int(chunk), cutoff, velocity)
+
+
+def pieces(equations: "Equations | ChunkedEquations"):
+    """The :class:`Equations` a fit iterates over: the thing itself, or a long log's pieces."""
+    return iter(equations) if isinstance(equations, ChunkedEquations) else iter((equations,))

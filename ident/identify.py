@@ -18,7 +18,7 @@ import numpy as np
 
 from errors import ConfigError
 from ident.compact_fit import CompactFit, default_terms_path, fit_compact, read_terms
-from ident.conditioning import Conditioning, Equations, condition
+from ident.conditioning import ChunkedEquations, Conditioning, Equations, condition, condition_long
 from ident.log import JointLog
 from ident.log_files import read_log
 from ident.model_file import ModelFile
@@ -97,7 +97,7 @@ class IdentificationResult:
     compact: CompactFit
     rigid: RigidFit
     validation: Validation
-    train: list[Equations]
+    train: list[Equations | ChunkedEquations]
     check: Equations
     truth: dict[str, Any] | None
 
@@ -206,12 +206,14 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
     if len(kinds) > 1:
         raise ConfigError(f"the logs mix input kinds {sorted(kinds)}; identify torque and voltage logs separately")
     gains = [_input_gain(robot, log, p) for log, p in zip(logs, request.logs)]
-    train = [condition(log, request.conditioning, p) for log, p in zip(logs, request.logs)]
+    # a long log is conditioned piece by piece as the fits read it: no copies of it in memory
+    train = [condition_long(log, request.conditioning, p) for log, p in zip(logs, request.logs)]
     check_log = _load(request.validate, robot, request.input_kind) if request.validate else None
     if check_log is not None and check_log.input_kind not in kinds:
         raise ConfigError(f"{request.validate}: validation log input is {check_log.input_kind}, the training "
                           f"logs' is {kinds.pop()}")
-    check = condition(check_log, request.conditioning, request.validate) if check_log is not None else train[0]
+    check = condition(check_log, request.conditioning, request.validate) if check_log is not None else \
+        (train[0].first() if isinstance(train[0], ChunkedEquations) else train[0])
 
     terms_path = request.terms or (str(default_terms_path(robot.urdf_path))
                                    if default_terms_path(robot.urdf_path).is_file() else None)
@@ -219,7 +221,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
     input_kind = logs[0].input_kind
     compact = fit_compact(train, terms, robot.joint_names, input_kind)
 
-    total = sum(eq.q.shape[0] for eq in train)
+    total = sum(log.n_samples for log in logs)
     done = [0]
 
     def step(k: int) -> None:
@@ -315,5 +317,5 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
                 "conditioning": {**request.conditioning.to_dict(),
                                  "cutoff_used_hz": [eq.cutoff_hz for eq in train],
                                  "velocity_source": [eq.velocity_source for eq in train]},
-                "equations": [int(eq.mask.sum()) for eq in train], "output_error": output_error})
+                "equations": [int(eq.n_equations) for eq in train], "output_error": output_error})
     return IdentificationResult(model_file, robot, identified, compact, rigid, val, train, check, truth)

@@ -30,7 +30,7 @@ import numpy as np
 
 from errors import ConfigError
 from ident.base_parameters import BaseParameters, base_parameters
-from ident.conditioning import Equations
+from ident.conditioning import ChunkedEquations, Equations, pieces
 from ident.least_squares import LeastSquaresFit, RFactor, combine, gaussian_factor, solve
 from ident.regressor import RegressorLayout, parameter_vector, regressor_chunks, regressor_layout
 from robot.model import RobotModel
@@ -78,19 +78,21 @@ def torque_of(eq: Equations, input_gain: np.ndarray) -> np.ndarray:
     return eq.u * input_gain
 
 
-def rigid_factors(robot: RobotModel, layout: RegressorLayout, base: BaseParameters, eq: Equations,
-                  input_gain: np.ndarray, progress=None) -> list[RFactor]:
-    """One R factor per joint of the base regressor on one log's equations."""
+def rigid_factors(robot: RobotModel, layout: RegressorLayout, base: BaseParameters,
+                  eq: "Equations | ChunkedEquations", input_gain: np.ndarray, progress=None) -> list[RFactor]:
+    """One R factor per joint of the base regressor on one log's equations (a long log's
+    piece by piece)."""
     n = robot.n
     factors = [RFactor(base.r) for _ in range(n)]
-    tau = torque_of(eq, input_gain)
-    for sl, Y in regressor_chunks(robot, layout, eq.q, eq.dq, eq.ddq):
-        Yb = Y[..., base.independent]
-        for i in range(n):
-            m = eq.mask[sl, i]
-            factors[i].add(Yb[m, i, :], tau[sl][m, i])
-        if progress is not None:
-            progress(sl.stop - sl.start)
+    for piece in pieces(eq):
+        tau = torque_of(piece, input_gain)
+        for sl, Y in regressor_chunks(robot, layout, piece.q, piece.dq, piece.ddq):
+            Yb = Y[..., base.independent]
+            for i in range(n):
+                m = piece.mask[sl, i]
+                factors[i].add(Yb[m, i, :], tau[sl][m, i])
+            if progress is not None:
+                progress(sl.stop - sl.start)
     return factors
 
 
@@ -192,7 +194,8 @@ def fit_rigid(robot: RobotModel, equations: list[Equations], input_gain: np.ndar
 
     Args:
         robot: the arm, its URDF parameters the CAD prior.
-        equations: conditioned logs (:func:`ident.conditioning.condition`).
+        equations: conditioned logs (:func:`ident.conditioning.condition`, or
+            :func:`ident.conditioning.condition_long` for logs of any length).
         input_gain: (n,) ``D`` turning the logs' input into torque (ones for torque logs).
         offset: add a constant torque offset per joint.
         consistent: run the physically consistent IPOPT stage (else ``theta`` is the

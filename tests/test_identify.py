@@ -247,3 +247,31 @@ def test_auto_method_keeps_least_squares_for_fast_logs_or_measured_velocity(logs
     assert choose_method([logs["eq19_16ms"][1]])[0] == "least-squares"  # 16 ms with a velocity column
     assert choose_method([logs["noisy_16ms"][1]])[0] == "output-error"
     assert choose_method([logs["noisy_16ms"][1]], "least-squares") == ("least-squares", "requested")
+
+
+def test_a_long_log_conditioned_in_pieces_gives_the_whole_log_fit(logs):
+    """Long logs are conditioned piece by piece (bounded memory); the pieces join into the
+    whole log's equations and the fits are the same."""
+    from ident.compact_fit import fit_compact
+    from ident.conditioning import ChunkedEquations, condition_long
+
+    _, log = logs["noisy_1k"]
+    whole = condition(log)
+    chunked = condition_long(log, chunk=7000)
+    assert isinstance(chunked, ChunkedEquations) and chunked.cutoff_hz == whole.cutoff_hz
+    parts = list(chunked)
+    assert len(parts) == 5
+    for name in ("t", "q", "dq", "ddq", "u", "u_lowpass"):
+        joined = np.concatenate([getattr(p, name) for p in parts])
+        # to rounding: a second difference at 1 kHz multiplies the spline solve's 1e-12 by 1e6
+        np.testing.assert_allclose(joined, getattr(whole, name), rtol=0, atol=1e-8 * np.abs(getattr(whole, name)).max())
+    np.testing.assert_array_equal(np.concatenate([p.mask for p in parts]), whole.mask)
+    assert chunked.n_equations == whole.n_equations
+    robot = load_robot(URDF)
+    a = fit_rigid(robot, [whole], robot.actuators.input_gain, consistent=False)
+    b = fit_rigid(robot, [chunked], robot.actuators.input_gain, consistent=False)
+    np.testing.assert_allclose(b.beta, a.beta, rtol=1e-7, atol=1e-12)
+    terms = read_terms(ROOT / "urdf" / "dd_arm.compact.json", log.joint_names)
+    ca_, cb = (fit_compact([e], terms, log.joint_names, "voltage").model for e in (whole, chunked))
+    np.testing.assert_allclose(cb.inertia, ca_.inertia, rtol=1e-7)
+    assert not isinstance(condition_long(log), ChunkedEquations)  # short logs stay whole
