@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.7
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -61,7 +63,10 @@ print(train.n_samples, "samples;", "columns:", train.column_names())
 #
 # `identify` conditions the log (zero-order-hold midpoints, zero-phase filtering, samples
 # near standstill left out), fits eq. 19 per joint with CasADi, and the rigid-body model:
-# base parameters by least squares, then a physically consistent full set by IPOPT.
+# base parameters by least squares, refined here by output error (the default `auto`
+# method for angle-only logs at 16 ms: the model simulated over the held inputs, matched
+# to the measured angles, with CasADi multiple shooting), then a physically consistent
+# full set by IPOPT.
 
 # %%
 from ident.identify import IdentifyRequest, identify  # noqa: E402
@@ -76,8 +81,10 @@ print("eq. 19 viscous  (V s/rad)  :", np.round(c.viscous, 3), "  paper: [15.5, 1
 print("eq. 19 Coulomb  (V)        :", np.round(c.coulomb, 3), "  paper: [0.2, 0.08, 0.35]")
 print("verdict:", result.validation.verdict, result.validation.reasons)
 print("held-out torque NRMSE per joint:", np.round(result.validation.nrmse, 4))
+print("method:", result.model_file.source["method"], "-", result.model_file.source["method_reason"])
 t = result.truth
-print(f"against the truth: base parameters {t['base_median_rel_error_consistent']:.2%} (median), "
+print(f"against the truth: base parameters {t['base_median_rel_error_consistent']:.2%} (median; "
+      f"least squares alone {t['base_median_rel_error_ls']:.2%}), "
       f"M(q) {t['mass_matrix_median_rel_error']:.2%}, g(q) {t['gravity_median_rel_error']:.2%}")
 
 # %% [markdown]
