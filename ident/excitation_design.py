@@ -63,6 +63,10 @@ trajectory                                     median rel. error    cond (fit da
 ``simulate``'s random one, T = 10 s, L = 5     6.8 % (2.4 - 20)     6.2e4
 =============================================  ===================  ===============
 
+These figures predate the simulator's located stick-slip events and the tracker scheduled on
+``M(q_d)``, which made every log better: the default design now gives 0.54-1.0 % over seeds
+3-5 (``benchmarks/bench_output_error.py``, its least-squares rows); the ranking was not re-run.
+
 A top harmonic near 1 Hz is the sweet spot (``dopt``, seeds 0-2, against 1.1 % for (8, 8)):
 (T, L) = (8, 6) 1.5 %, (8, 10) 1.7 %, (6, 6) 1.2 %, (10, 10) 1.1 %, (12, 12) 1.2 %, (20, 20)
 0.9 % (but 3 minutes to design). ``dopt`` is the default because ``cond`` is blind to amplitude (``cond(c W) =
