@@ -263,7 +263,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
         from ident.rigid_fit import refit_from_estimate
 
         rigid = refit_from_estimate(rigid, oe_rigid.values, oe_rigid.cov, oe_rigid.measurements,
-                                    consistent=request.consistent)
+                                    consistent=request.consistent, information=oe_rigid.information)
         output_error = {"rigid": oe_rigid.to_dict()}
         if compact_method == "output-error":
             oe_compact = identify_output_error(robot, logs, compact, form="compact",

@@ -44,21 +44,24 @@ class RFactor:
 def gaussian_factor(x: np.ndarray, information: np.ndarray, rows: int, rss: float) -> RFactor:
     """The factor of a Gaussian estimate: ``||R [y; -1]||^2 = (y - x)' I (y - x) + rss``.
 
-    Lets an estimate found another way (output error: ``x`` and ``I = cov^-1``) enter every
-    stage that takes an R factor, as the quadratic it stands for.
+    Lets an estimate found another way (output error: ``x`` and its information ``I``, the
+    inverse covariance) enter every stage that takes an R factor, as the quadratic it stands
+    for. ``I`` may be singular (directions the data do not see stay free); its square root
+    comes from an eigendecomposition, so rounding below zero does no harm.
 
     Args:
         x: (p,) the estimate.
-        information: (p, p) symmetric positive definite, the inverse covariance of ``x``.
+        information: (p, p) symmetric positive semidefinite.
         rows: measurements behind it (for per-row normalisation).
         rss: the cost at ``x`` (for a chi-square scaled estimate, its degrees of freedom).
     """
     p = x.size
-    U = np.linalg.cholesky(0.5 * (information + information.T)).T  # I = U' U
+    lam, V = np.linalg.eigh(0.5 * (information + information.T))
+    U = (V * np.sqrt(np.maximum(lam, 0.0))).T  # U' U = I
+    stacked = np.vstack([np.column_stack([U, U @ x]), np.append(np.zeros(p), np.sqrt(max(rss, 0.0)))])
     out = RFactor(p)
-    R = np.zeros((p + 1, p + 1))
-    R[:p, :p], R[:p, p], R[p, p] = U, U @ x, np.sqrt(max(rss, 0.0))
-    out.R, out.rows = R, int(rows)
+    out.R = np.linalg.qr(stacked, mode="r")
+    out.rows = int(rows)
     return out
 
 

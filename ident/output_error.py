@@ -93,6 +93,8 @@ class OutputErrorResult:
         seconds: wall time of the fit.
         weak: parameters the data determine poorly (relative std > 0.5).
         measurements: angle samples fitted (samples times joints).
+        information: (np, np) the Gauss-Newton information, ``cov``'s inverse (as computed,
+            not by inverting ``cov``).
     """
 
     form: str
@@ -112,6 +114,7 @@ class OutputErrorResult:
     seconds: float
     weak: tuple[str, ...] = field(default_factory=tuple)
     measurements: int = 0
+    information: np.ndarray | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary (for ``model.json``'s ``source`` / ``output_error`` section)."""
@@ -429,6 +432,7 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     # Gauss-Newton covariance: residual variance over the information of every batch
     sigma2 = sq_res / max(n_res - npar - n_states, 1)
     cov = sigma2 * np.linalg.pinv(info) * np.outer(model.scale, model.scale)
+    information = info / sigma2 / np.outer(model.scale, model.scale)  # inverse of cov, not inverted twice
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     weak = tuple(nm for nm, v, s in zip(model.names, values, std) if s > 0.5 * abs(v) and s > 1e-9)
     if weak:
@@ -453,7 +457,7 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     say("done", 1, 1)
     return OutputErrorResult(form, model.names, values, std, model.start.copy(), cov, theta, compact, rms,
                              rms_start, ipopt, windows, eps, substeps, time.perf_counter() - t_start, weak,
-                             measurements=n_res)
+                             measurements=n_res, information=information)
 
 
 def _batches(windows: list[tuple[int, int, int]], periods: list[float],
@@ -598,29 +602,50 @@ def _assemble_jacobian(parts, blocks, n, npar, n_g, nz) -> ca.MX:
     return ca.MX(sp, values[src.tolist()])
 
 
+#: the sensitivity to the initial state at which the propagation restarts (see _information)
+RESTART_GROWTH = 1e3
+
+
 def _information(steps, windows, logs, periods, Xopt, d_opt, n, npar) -> np.ndarray:
     """(npar, npar) Gauss-Newton information ``sum S'S`` of ``delta`` over ``windows``: output
-    sensitivities to (delta, window initial state) propagated through the step Jacobians at
-    the optimum, each window's initial state eliminated (Schur complement), so the cost is
-    linear in the log's length. Times ``1 / sigma^2`` it is the inverse covariance."""
+    sensitivities to (delta, initial state) propagated through the step Jacobians at the
+    optimum, the initial state eliminated (Schur complement, by QR), so the cost is linear
+    in the log's length. Times ``1 / sigma^2`` it is the inverse covariance.
+
+    On an arm that is unstable open loop (undamped, under gravity: the UR5) the
+    sensitivities grow exponentially over a window, and eliminating those in floating point
+    gives garbage; so the propagation restarts with a free state wherever the sensitivity
+    to the initial state exceeds :data:`RESTART_GROWTH`. That discards a little information
+    (the std comes out slightly conservative there), never adds any; a damped arm (the
+    paper's) never restarts, and gets the exact information of its windows."""
     info = np.zeros((npar, npar))
     col = 0
     jac_fns = {Ts: _step_jacobian(step, n, npar) for Ts, step in steps.items()}
+    m = 2 * n
+
+    def eliminate(rows: list[np.ndarray]) -> np.ndarray:
+        R = np.linalg.qr(np.vstack(rows), mode="r")
+        R22 = R[m:, m:] if R.shape[0] > m else np.zeros((0, npar))
+        return R22.T @ R22
+
     for a, s, L in windows:
         x = Xopt[:, col:col + L - 1]
         u = np.asarray(logs[a].input[s:s + L - 1], float).T
         _, Jx, Jd = jac_fns[periods[a]].map(L - 1)(x, u, d_opt)
-        Jx = np.asarray(Jx).reshape(2 * n, L - 1, 2 * n).transpose(1, 0, 2)
-        Jd = np.asarray(Jd).reshape(2 * n, L - 1, npar).transpose(1, 0, 2)
-        S = np.hstack([np.zeros((2 * n, npar)), np.eye(2 * n)])  # d x_k / d [delta, x0]
-        A = np.zeros((npar + 2 * n, npar + 2 * n))
+        Jx = np.asarray(Jx).reshape(m, L - 1, m).transpose(1, 0, 2)
+        Jd = np.asarray(Jd).reshape(m, L - 1, npar).transpose(1, 0, 2)
+        S = np.hstack([np.eye(m), np.zeros((m, npar))])  # d x_k / d [x0, delta]
+        rows: list[np.ndarray] = []
         for k in range(L):
-            Sq = S[:n]
-            A += Sq.T @ Sq
-            if k < L - 1:
-                S = Jx[k] @ S
-                S[:, :npar] += Jd[k]
-        App, Apx, Axx = A[:npar, :npar], A[:npar, npar:], A[npar:, npar:]
-        info += App - Apx @ np.linalg.solve(Axx, Apx.T)
+            rows.append(S[:n].copy())
+            if k == L - 1:
+                break
+            S = Jx[k] @ S
+            S[:, m:] += Jd[k]
+            if np.abs(S[:, :m]).max() > RESTART_GROWTH and len(rows) > m:
+                info += eliminate(rows)
+                rows, S = [], np.hstack([np.eye(m), np.zeros((m, npar))])
+        if len(rows) > 1:
+            info += eliminate(rows)
         col += L
     return info

@@ -236,7 +236,7 @@ def fit_rigid(robot: RobotModel, equations: list[Equations], input_gain: np.ndar
 
 
 def refit_from_estimate(fit: RigidFit, beta: np.ndarray, cov: np.ndarray, rows: int, *, consistent: bool = True,
-                        regularisation: float = 1e-6) -> RigidFit:
+                        regularisation: float = 1e-6, information: np.ndarray | None = None) -> RigidFit:
     """``fit`` with its base-parameter estimate replaced by ``beta`` (covariance ``cov``),
     found another way (output error), and the physically consistent stage run on it.
 
@@ -247,15 +247,17 @@ def refit_from_estimate(fit: RigidFit, beta: np.ndarray, cov: np.ndarray, rows: 
         fit: the least-squares fit (layout, base map, CAD prior, weights).
         beta: (r,) base parameters; cov: (r, r) their covariance.
         rows: measurements behind the estimate.
+        information: (r, r) the inverse of ``cov`` if known (better than inverting an
+            ill-conditioned ``cov``: a third-party arm's spans 20 decades).
     """
     r = fit.base.r
     beta = np.asarray(beta, float)
     cov = np.asarray(cov, float)
-    info = np.linalg.pinv(cov)
     dof = max(rows - r, 1)
+    info = np.linalg.pinv(cov) if information is None else np.asarray(information, float)
     total = gaussian_factor(beta, info, rows, float(dof))
-    s = np.linalg.svd(info, compute_uv=False)
-    condition = float(np.sqrt(s[0] / s[-1])) if s[-1] > 0 else np.inf
+    lam = np.linalg.eigvalsh(0.5 * (info + info.T))
+    condition = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else np.inf
     ls = LeastSquaresFit(beta.copy(), cov, float(dof), int(rows), condition)
     lifted = fit.theta_cad + np.linalg.pinv(fit.base.K) @ (beta - fit.base.of(fit.theta_cad))
     unident = tuple(fit.base.names[i] for i in np.nonzero(ls.std / np.maximum(np.abs(beta), 1e-12) > 1.0)[0]

@@ -129,3 +129,27 @@ def test_auto_method_falls_back_to_least_squares_when_output_error_would_be_stif
     assert result.model_file.rigid_body["physically_consistent"] and result.rigid.consistent_cost < 1.001
     for kind in ("viscous", "coulomb"):
         assert max(result.truth["friction_rel_error"][kind]) < 0.03
+
+
+@pytest.mark.slow
+def test_output_error_on_the_ur5_through_identify(tmp_path):
+    """auto picks output error for the stock UR5 at 16 ms (no friction: not stiff); its
+    covariance stays sane on an arm that is unstable open loop (undamped, under gravity),
+    so the physically consistent stage keeps the estimate, far better than least squares."""
+    log, _ = simulate(SimulateRequest(**{**REQUEST.__dict__, "duration": 20.0, "seed": 4}))
+    path = tmp_path / "ur5.parquet"
+    write_log(log, path)
+    import warnings
+
+    from ident.output_error import ExcitationWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5))
+    assert result.model_file.source["method"] == "output-error"
+    t = result.truth
+    assert t["base_median_rel_error"] < 0.2 * t["base_median_rel_error_ls"], t
+    assert t["base_median_rel_error_consistent"] < 0.5 * t["base_median_rel_error_ls"], t
+    assert result.rigid.consistent_cost < 1.05 and result.model_file.rigid_body["physically_consistent"]
+    assert np.all(np.linalg.eigvalsh(result.rigid.ls.cov) > 0)
+    assert t["mass_matrix_median_rel_error"] < 0.01
