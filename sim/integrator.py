@@ -160,8 +160,10 @@ def step(plant: Plant, state: PlantState, u: np.ndarray, dt: float) -> PlantStat
         q1, dq1 = _rk4(f, q, dq, left)
         if not stuck.any() and not np.any(has_friction & (direction != 0) & (dq1 * direction <= 0)):
             return PlantState(q1, dq1, np.zeros_like(rest))  # the common case: nothing happens
-        m0 = _event_margins(plant, q, dq, tau, stuck, direction)
         m1 = _event_margins(plant, q1, dq1, tau, stuck, direction)
+        if not np.any(m1 <= 0):
+            break  # stuck joints stay held and sliding ones keep their direction: no event
+        m0 = _event_margins(plant, q, dq, tau, stuck, direction)
         crossing = (m1 <= 0) & (m0 > 0)
         if not crossing.any():
             break
