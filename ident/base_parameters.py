@@ -47,6 +47,12 @@ class BaseParameters:
         """``beta = K theta``: (r,) base parameters of a full parameter vector (p,)."""
         return self.K @ theta
 
+    def lift(self, beta: np.ndarray, theta_ref: np.ndarray) -> np.ndarray:
+        """(p,) the full set nearest ``theta_ref`` (least-norm move) whose base parameters
+        are ``beta``: what the data fix, moved; the rest left at the reference."""
+        theta_ref = np.asarray(theta_ref, float)
+        return theta_ref + np.linalg.pinv(self.K) @ (np.asarray(beta, float) - self.K @ theta_ref)
+
     def to_dict(self) -> dict[str, Any]:
         return {"names": list(self.names), "independent_columns": [self.layout.names[i] for i in self.independent]}
 

@@ -442,8 +442,7 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     theta = None
     compact = None
     if form == "rigid":
-        K = np.asarray(start.base.K, float)
-        theta = np.asarray(start.theta, float) + np.linalg.pinv(K) @ (values - K @ np.asarray(start.theta, float))
+        theta = start.base.lift(values, start.theta)
     else:
         cm = start.model if hasattr(start, "model") and isinstance(start.model, CompactModel) else start
         terms = tuple(ConfigTerm(t.joint, t.expr, float(values[3 * n + k])) for k, t in enumerate(cm.terms))

@@ -133,6 +133,12 @@ def _scales(theta_cad: np.ndarray, layout: RegressorLayout, theta_start: np.ndar
     return s
 
 
+def _unidentifiable(base: BaseParameters, ls: LeastSquaresFit) -> tuple[str, ...]:
+    """Names of the base parameters whose std exceeds their value."""
+    rel = ls.std / np.maximum(np.abs(ls.x), 1e-12)
+    return tuple(base.names[i] for i in np.nonzero(rel > 1.0)[0] if ls.std[i] > 1e-6)
+
+
 def physically_consistent(total: RFactor, base: BaseParameters, layout: RegressorLayout, theta_cad: np.ndarray,
                           theta_start: np.ndarray, regularisation: float = 1e-6) -> tuple[np.ndarray, dict]:
     """IPOPT over log-Cholesky inertials and bounded actuator parameters (see module doc)."""
@@ -224,9 +230,8 @@ def fit_rigid(robot: RobotModel, equations: list[Equations], input_gain: np.ndar
                           + "; ".join(weak) + ". Record a richer motion (pipeline.py excite)") from exc
     theta_cad = parameter_vector(robot, layout)
     # the least-squares solution lifted to a full set: CAD values moved along the base map
-    lifted = theta_cad + np.linalg.pinv(base.K) @ (ls.x - base.of(theta_cad))
-    unident = tuple(base.names[i] for i in np.nonzero(ls.std / np.maximum(np.abs(ls.x), 1e-12) > 1.0)[0]
-                    if ls.std[i] > 1e-6)
+    lifted = base.lift(ls.x, theta_cad)
+    unident = _unidentifiable(base, ls)
     ls_cost = total.rss(ls.x) / max(total.rows, 1)
     if not consistent:
         return RigidFit(layout, base, ls, lifted, theta_cad, 1.0, {"status": "skipped"}, weights, unident)
@@ -259,9 +264,8 @@ def refit_from_estimate(fit: RigidFit, beta: np.ndarray, cov: np.ndarray, rows: 
     lam = np.linalg.eigvalsh(0.5 * (info + info.T))
     condition = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else np.inf
     ls = LeastSquaresFit(beta.copy(), cov, float(dof), int(rows), condition)
-    lifted = fit.theta_cad + np.linalg.pinv(fit.base.K) @ (beta - fit.base.of(fit.theta_cad))
-    unident = tuple(fit.base.names[i] for i in np.nonzero(ls.std / np.maximum(np.abs(beta), 1e-12) > 1.0)[0]
-                    if ls.std[i] > 1e-6)
+    lifted = fit.base.lift(beta, fit.theta_cad)
+    unident = _unidentifiable(fit.base, ls)
     if not consistent:
         return RigidFit(fit.layout, fit.base, ls, lifted, fit.theta_cad, 1.0, {"status": "skipped"}, fit.weights,
                         unident)
