@@ -9,8 +9,12 @@ Coulomb errors (with output error's own predicted relative std) and the wall tim
 medians over seeds and the empirical spread of the errors against the predicted std.
 
 ``--ur5`` adds the UR5 of example-robot-data (60 s at 16 ms, noise, no velocity; its URDF has
-no friction, so the base parameters only), and the same UR5 with joint friction, where
-output error refuses (too stiff for RK4 at 16 ms) and ``auto`` keeps least squares.
+no friction, so the base parameters only), and the same UR5 with joint friction, whose smooth
+friction is too stiff for RK4 at 16 ms: output error schedules the Coulomb sign instead
+(``ident.output_error.choose_friction``) and the Coulomb errors are printed too.
+
+``--friction smooth scheduled`` fits the paper's arm with each friction model in turn
+(default: ``auto``, which is smooth there).
 
 ``--memory`` also fits logs of growing length (each in its own process, ``batch`` s per
 NLP) and prints the peak resident memory: bounded by one batch, not by the log.
@@ -50,11 +54,11 @@ def _log(duration: float, seed: int):
                                     plant="urdf", seed=seed))[0]
 
 
-def _fit(robot, log, batch):
+def _fit(robot, log, batch, friction="auto"):
     fit = fit_rigid(robot, [condition(log)], robot.actuators.input_gain, consistent=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ExcitationWarning)
-        return fit, identify_output_error(robot, [log], fit, batch=batch)
+        return fit, identify_output_error(robot, [log], fit, batch=batch, friction=friction)
 
 
 def memory_child(path: str, batch: float) -> None:
@@ -70,16 +74,17 @@ def memory_child(path: str, batch: float) -> None:
           f"{oe.seconds:6.1f} s wall, peak RSS {peak / 1e3:6.0f} MB (before the fit {before / 1e3:4.0f} MB)")
 
 
-def ur5_section() -> None:
+def ur5_section(seeds: list[int]) -> None:
     from ident.output_error import StiffModelError
 
     ur5 = load_robot("example:ur5")
-    print("UR5 (example-robot-data), 60 s at 16 ms, potentiometer noise, no velocity, closed loop, seed 0")
-    for label, friction in (("stock URDF (no friction)", {}),
-                            ("with joint friction", {"viscous": (5.0, 5.0, 3.0, 1.0, 1.0, 1.0),
-                                                     "coulomb": (6.0, 6.0, 4.0, 1.5, 1.5, 1.5)})):
+    print("UR5 (example-robot-data), 60 s at 16 ms, potentiometer noise, no velocity, closed loop")
+    cases = [(f"seed {seed}, {label}", seed, friction) for seed in seeds for label, friction in (
+        ("stock URDF (no friction)", {}),
+        ("with joint friction", {"viscous": (5.0, 5.0, 3.0, 1.0, 1.0, 1.0), "coulomb": (6.0, 6.0, 4.0, 1.5, 1.5, 1.5)}))]
+    for label, seed, friction in cases:
         log = simulate(SimulateRequest(urdf="example:ur5", plant="urdf", rate=62.5, noise=True, velocity=False,
-                                       duration=60.0, seed=0, **friction))[0]
+                                       duration=60.0, seed=seed, **friction))[0]
         gain = np.ones(ur5.n)
         fit = fit_rigid(ur5, [condition(log)], gain, consistent=False)
         truth = log.metadata["truth"]
@@ -87,12 +92,21 @@ def ur5_section() -> None:
         bt = fit.base.of(theta)
         sig = np.abs(bt) > 1e-4
         med = lambda beta: float(np.median(np.abs(beta - bt)[sig] / np.abs(bt[sig])))  # noqa: E731
-        line = f"  {label:26s}: least squares {med(fit.beta):6.2%}"
+        line = f"  {label:34s}: least squares {med(fit.beta):6.2%}"
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ExcitationWarning)
                 oe = identify_output_error(ur5, [log], fit, input_gain=gain)
-            line += f", output error {med(oe.values):6.2%} ({oe.seconds:.0f} s, {oe.substeps} RK4 step(s) per sample)"
+            ci = [fit.base.names.index(f"{j}.coulomb") for j in ur5.joint_names]
+            coul = np.abs(oe.values[ci] - bt[ci]) / np.where(bt[ci] > 0, bt[ci], np.nan)
+            coul_ls = np.abs(fit.beta[ci] - bt[ci]) / np.where(bt[ci] > 0, bt[ci], np.nan)
+            line += (f", output error {med(oe.values):6.2%} ({oe.seconds:.0f} s, {oe.substeps} RK4 step(s) per "
+                     f"sample, {oe.friction} friction")
+            line += (f": {oe.cut_fraction:.0%} of intervals cut, {oe.sign_violations} sign violation(s))"
+                     if oe.friction == "scheduled" else ")")
+            if np.all(np.isfinite(coul)):
+                line += ("\n  " + " " * 36 + "Coulomb: least squares " + " ".join(f"{c:5.2%}" for c in coul_ls)
+                         + "; output error " + " ".join(f"{c:5.2%}" for c in coul))
         except StiffModelError as exc:
             line += f", output error refused: {exc}"
         print(line)
@@ -104,30 +118,34 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=60.0)
     parser.add_argument("--memory", action="store_true", help="peak memory against log length")
     parser.add_argument("--ur5", action="store_true", help="also the UR5 (third-party arm)")
+    parser.add_argument("--ur5-seeds", type=int, nargs="+", default=[0], help="seeds of the UR5 logs")
     parser.add_argument("--batch", type=float, default=60.0, help="s per NLP for --memory")
+    parser.add_argument("--friction", nargs="+", default=["auto"], choices=["auto", "smooth", "scheduled"],
+                        help="output error's friction model(s) on the paper's arm")
     parser.add_argument("--memory-child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.memory_child is not None:
         memory_child(args.memory_child, args.batch)
         return
     robot = load_robot(ROOT / "urdf" / "dd_arm.urdf")
-    rows = {"least squares": [], "output error": []}
-    z_scores = []
+    oe_names = {fr: "output error" if len(args.friction) == 1 else f"OE {fr}" for fr in args.friction}
+    rows = {"least squares": [], **{name: [] for name in oe_names.values()}}
+    z_scores = {name: [] for name in oe_names.values()}
     print(f"paper's arm, {args.duration:g} s at 16 ms, potentiometer noise, no velocity, closed loop")
     for seed in args.seeds:
         log = _log(args.duration, seed)
         t0 = time.perf_counter()
         fit = fit_rigid(robot, [condition(log)], robot.actuators.input_gain, consistent=False)
         t_ls = time.perf_counter() - t0
-        _, oe = _fit(robot, log, 120.0)
+        oes = {oe_names[fr]: _fit(robot, log, 120.0, fr)[1] for fr in args.friction}
         truth = log.metadata["truth"]
         theta = np.concatenate([truth["inertial_parameters"], truth["armature"], truth["viscous"], truth["coulomb"]])
         bt = fit.base.of(theta)
         sig = np.abs(bt) > 1e-4
         vi = [fit.base.names.index(f"{j}.viscous") for j in robot.joint_names]
         ci = [fit.base.names.index(f"{j}.coulomb") for j in robot.joint_names]
-        for name, beta, std, wall in (("least squares", fit.beta, fit.ls.std, t_ls),
-                                      ("output error", oe.values, oe.std, oe.seconds)):
+        for name, beta, std, wall in [("least squares", fit.beta, fit.ls.std, t_ls)] + [
+                (name, oe.values, oe.std, oe.seconds) for name, oe in oes.items()]:
             med = float(np.median(np.abs(beta - bt)[sig] / np.abs(bt[sig])))
             visc = np.abs(beta[vi] - bt[vi]) / bt[vi]
             coul = np.abs(beta[ci] - bt[ci]) / bt[ci]
@@ -135,9 +153,11 @@ def main() -> None:
             print(f"  seed {seed}  {name:13s}: median base {med:6.2%}  viscous " + " ".join(f"{v:5.2%}" for v in visc)
                   + "  Coulomb " + " ".join(f"{c:6.1%}" for c in coul)
                   + " (std " + " ".join(f"{s:4.1%}" for s in std[ci] / bt[ci]) + f")  {wall:5.1f} s")
-        z_scores.append((oe.values - bt)[sig] / oe.std[sig])
-        print(f"  seed {seed}  output error: IPOPT {oe.ipopt['status']} in {oe.ipopt['iterations']} iterations, "
-              f"angle rms {np.round(oe.rms * 1e3, 3).tolist()} mrad")
+        for name, oe in oes.items():
+            z_scores[name].append((oe.values - bt)[sig] / oe.std[sig])
+            print(f"  seed {seed}  {name}: IPOPT {oe.ipopt['status']} in {oe.ipopt['iterations']} iterations, "
+                  f"angle rms {np.round(oe.rms * 1e3, 3).tolist()} mrad, {oe.friction} friction"
+                  + (f" ({oe.cut_fraction:.0%} of intervals cut)" if oe.friction == "scheduled" else ""))
     print("median over seeds")
     for name, r in rows.items():
         med = np.median([x[0] for x in r])
@@ -145,13 +165,14 @@ def main() -> None:
         coul = np.median(np.array([x[2] for x in r]), axis=0)
         print(f"  {name:13s}: median base {med:6.2%}  viscous " + " ".join(f"{v:5.2%}" for v in visc)
               + "  Coulomb " + " ".join(f"{c:6.1%}" for c in coul))
-    ratio = np.median([x[0] for x in rows["least squares"]]) / np.median([x[0] for x in rows["output error"]])
-    print(f"  output error improves the median base error {ratio:.1f}x over least squares")
-    z = np.concatenate(z_scores)
-    print(f"  output error (estimate - truth) / predicted std over all seeds and base parameters: "
-          f"rms {np.sqrt(np.mean(z ** 2)):.2f} (1 if the std is right), median |z| {np.median(np.abs(z)):.2f} (0.67)")
+    for name in oe_names.values():
+        ratio = np.median([x[0] for x in rows["least squares"]]) / np.median([x[0] for x in rows[name]])
+        print(f"  {name} improves the median base error {ratio:.1f}x over least squares")
+        z = np.concatenate(z_scores[name])
+        print(f"  {name} (estimate - truth) / predicted std over all seeds and base parameters: "
+              f"rms {np.sqrt(np.mean(z ** 2)):.2f} (1 if the std is right), median |z| {np.median(np.abs(z)):.2f} (0.67)")
     if args.ur5:
-        ur5_section()
+        ur5_section(args.ur5_seeds)
     if args.memory:
         import tempfile
 

@@ -31,6 +31,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "shooting on the angles; slower, far more accurate on slow angle-only logs). Default "
                         "auto: output error for logs without velocity sampled every 4 ms or slower, else "
                         "least squares (the choice and its reason are recorded in model.json)")
+    p.add_argument("--friction-model", default="auto", choices=("auto", "smooth", "scheduled"),
+                   help="output error's Coulomb friction: smooth tanh(dq/eps) through reversals and stops, or "
+                        "scheduled (the sign of the measured velocity, unsure intervals cut out: for light links "
+                        "with large friction, where the smooth model is too stiff for RK4). Default auto: smooth "
+                        "where RK4 can integrate it, else scheduled")
     p.add_argument("-o", "--output", required=True, help="model.json to write")
     p.add_argument("--urdf-out", default=None, help="also write the identified URDF (and its actuator file)")
     p.add_argument("--report", default=None, metavar="DIR", help="write plots and verdict.json into DIR")
@@ -54,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
         logs=tuple(args.logs), urdf=args.urdf, validate=args.validate, input_kind=args.input_kind,
         terms=args.terms, conditioning=Conditioning(cutoff_hz=args.cutoff, velocity=args.velocity,
                                                     min_speed=args.min_speed),
-        offset=args.offset, consistent=not args.no_consistent, method=args.method)
+        offset=args.offset, consistent=not args.no_consistent, method=args.method,
+        friction_model=args.friction_model)
     bar = None
     if sys.stderr.isatty():
         from tqdm import tqdm
@@ -114,6 +120,11 @@ def _summary(result, args) -> None:
     src = result.model_file.source
     print(f"  method: {src['method']}" + (f" (auto: {src['method_reason']})" if src["method_requested"] == "auto" else "")
           + (f"; compact form: {src['compact_method']}" if src["compact_method"] != src["method"] else ""))
+    oe = src.get("output_error", {}).get("rigid")
+    if oe:
+        print(f"  output error: {oe['friction']} Coulomb friction, {oe['substeps']} RK4 step(s) per sample"
+              + (f", {oe['cut_fraction']:.0%} of sample intervals cut (direction not sure)"
+                 if oe["friction"] == "scheduled" else ""))
     print(f"  compact eq. 19 ({unit}): inertia {fmt(c.inertia)}  viscous {fmt(c.viscous)}  coulomb {fmt(c.coulomb)}")
     print(f"  nominal K (eq. 20): {fmt(c.viscous)}")
     r = result.rigid

@@ -46,6 +46,9 @@ class IdentifyRequest:
             :func:`choose_method`), ``least-squares``, or ``output-error`` (the least-squares
             estimate refined by simulating the model over the logged inputs,
             :mod:`ident.output_error`).
+        friction_model: output error's Coulomb friction: ``auto`` (smooth where RK4 can
+            integrate it, else scheduled), ``smooth`` or ``scheduled``
+            (:func:`ident.output_error.choose_friction`).
     """
 
     logs: tuple[str, ...]
@@ -57,6 +60,7 @@ class IdentifyRequest:
     offset: bool = False
     consistent: bool = True
     method: str = "auto"
+    friction_model: str = "auto"
 
 
 #: s; at or above this sample period, logs without a velocity column go to output error
@@ -252,7 +256,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
 
         try:
             oe_rigid = identify_output_error(robot, logs, rigid, form="rigid", input_gain=gains[0],
-                                             progress=oe_progress("rigid"))
+                                             friction=request.friction_model, progress=oe_progress("rigid"))
         except StiffModelError as exc:
             if request.method != "auto":
                 raise
@@ -267,7 +271,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
         output_error = {"rigid": oe_rigid.to_dict()}
         if compact_method == "output-error":
             oe_compact = identify_output_error(robot, logs, compact, form="compact",
-                                               progress=oe_progress("compact"))
+                                               friction=request.friction_model, progress=oe_progress("compact"))
             compact = replace(compact, model=oe_compact.compact)
             output_error["compact"] = oe_compact.to_dict()
     identified = robot_with(robot, rigid.layout, rigid.theta)

@@ -11,13 +11,13 @@ measured angles::
     s.t.        x_{k+1} = Phi(x_k, u_k, p)      (every sample of every window)
 
 with ``x = (q, dq)`` and ``Phi`` a fixed-step RK4 over one sample period (``substeps`` steps
-inside it) of
+inside it) of (``sgn`` the Coulomb direction, below)
 
-* ``form="rigid"``: eq. 15, ``(Jo + M(q)) ddq + h + g + K dq + F tanh(dq / eps) = D u`` with
+* ``form="rigid"``: eq. 15, ``(Jo + M(q)) ddq + h + g + K dq + F sgn = D u`` with
   the rigid-body base parameters ``beta`` (:mod:`ident.base_parameters`) as unknowns, the
   dynamics written symbolically by :mod:`ident.casadi_dynamics` (the same model as
   Pinocchio's ``aba``, tested);
-* ``form="compact"``: eq. 19, ``A ddq + B dq + c(q) + C tanh(dq / eps) = u``.
+* ``form="compact"``: eq. 19, ``A ddq + B dq + c(q) + C sgn = u``.
 
 This is *full multiple shooting*: every sample is a shooting node, so the problem stays well
 conditioned however long the windows are (an unstable or stiff model never has to be
@@ -38,15 +38,31 @@ locally linear problem, so memory is that of one batch whatever the log's length
 compares the two). The rigid form's estimate and covariance then go through the same
 physically consistent stage as least squares (:func:`ident.rigid_fit.refit_from_estimate`).
 
-Coulomb friction is ``F tanh(dq / eps)`` inside the NLP (``friction_smoothing = eps``, rad/s):
-smooth for IPOPT, steep enough that its effect on the estimates is small (tested by
-changing ``eps``). Standard deviations come from the constrained Gauss-Newton covariance at
-the optimum: the parameter block of the inverse KKT matrix ``[[C'C, G'], [G, 0]]`` (``G`` the
+Coulomb friction enters in one of two ways (:func:`choose_friction`):
+
+* ``friction="smooth"``: ``F tanh(dq / eps)`` (``friction_smoothing = eps``, rad/s), smooth
+  for IPOPT, steep enough that its effect on the estimates is small (tested by changing
+  ``eps``); it follows the friction through reversals and stops, where on the paper's arm
+  most of the Coulomb information is. Near rest it acts with the time constant
+  ``eps inertia / F``, which explicit RK4 must stay stable on.
+* ``friction="scheduled"``: ``F s`` with ``s = +-1`` the sign of the warm-start velocity,
+  constant over a sample where the speed is beyond ``sign_margin`` at both ends; the
+  intervals where it is not sure (reversals, stops) are cut out of the shooting chain (the
+  window restarts with a free state). Inside the kept intervals the model is the plant's
+  own, with no smoothing and no stiffness, so a light link with large friction (the UR5's
+  wrist, 0.1 ms near rest) costs nothing special; the cut intervals' information is lost
+  (on the paper's arm, where reversals carry the Coulomb terms, their std grows 5x).
+
+``"auto"`` (the default) takes the smooth model wherever RK4 can integrate it within
+:func:`auto_substeps`' limit, else the scheduled one.
+
+Standard deviations come from the constrained Gauss-Newton covariance at the optimum: the parameter block of the inverse KKT matrix ``[[C'C, G'], [G, 0]]`` (``G`` the
 Jacobian of the shooting constraints), times the residual variance.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -95,6 +111,11 @@ class OutputErrorResult:
         measurements: angle samples fitted (samples times joints).
         information: (np, np) the Gauss-Newton information, ``cov``'s inverse (as computed,
             not by inverting ``cov``).
+        friction: ``"smooth"`` or ``"scheduled"`` (:func:`choose_friction`).
+        cut_fraction: the share of sample intervals left out of the shooting chain
+            (scheduled friction: the Coulomb direction not sure there).
+        sign_violations: scheduled friction: intervals whose fitted velocity ended up
+            against their scheduled sign (0 when the schedule held).
     """
 
     form: str
@@ -115,6 +136,9 @@ class OutputErrorResult:
     weak: tuple[str, ...] = field(default_factory=tuple)
     measurements: int = 0
     information: np.ndarray | None = None
+    friction: str = "smooth"
+    cut_fraction: float = 0.0
+    sign_violations: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary (for ``model.json``'s ``source`` / ``output_error`` section)."""
@@ -122,6 +146,8 @@ class OutputErrorResult:
                 "std": self.std.tolist(), "start": self.start.tolist(), "rms_rad": self.rms.tolist(),
                 "ipopt": self.ipopt, "windows": [list(w) for w in self.windows],
                 "friction_smoothing": self.friction_smoothing, "substeps": self.substeps,
+                "friction": self.friction, "cut_fraction": self.cut_fraction,
+                "sign_violations": self.sign_violations,
                 "seconds": self.seconds, "weak": list(self.weak),
                 "measurements": self.measurements}
 
@@ -129,13 +155,14 @@ class OutputErrorResult:
 # ----------------------------------------------------------------------------- models
 @dataclass
 class _Model:
-    """A parametrised ``ddq = accel(q, dq, u, p)`` and how its parameters are reported."""
+    """A parametrised ``ddq = accel(q, dq, u, sgn, p)`` and how its parameters are reported
+    (``sgn``: (n,) the Coulomb friction's direction, ``tanh(dq / eps)`` or a scheduled sign)."""
 
     names: tuple[str, ...]
     start: np.ndarray
     scale: np.ndarray
     lower: np.ndarray
-    accel: Callable[[Any, Any, Any, Any], Any]
+    accel: Callable[[Any, Any, Any, Any, Any], Any]
     #: the parameters ``accel`` takes, from the fitted ones (once per step: in the stages
     #: it would be repeated, derivatives included, 4 times per RK4 step and substep)
     expand: Callable[[Any], Any] = lambda p: p
@@ -172,8 +199,8 @@ def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: flo
     def expand(beta):
         return ca.DM(theta0) + ca.mtimes(ca.DM(lift), beta - ca.DM(beta_theta0))
 
-    def accel(q, dq, u, theta):
-        tau = D * u - theta[visc] * dq - theta[coul] * ca.tanh(dq / eps)
+    def accel(q, dq, u, sgn, theta):
+        tau = D * u - theta[visc] * dq - theta[coul] * sgn
         if off is not None:
             tau = tau - theta[off]
         return arm.forward_dynamics(q, dq, tau, theta[inertial], theta[arma])
@@ -200,11 +227,11 @@ def _compact_model(model: CompactModel, eps: float) -> _Model:
     scale = np.maximum(np.abs(start), 1e-2 * big)
     terms = model.terms
 
-    def accel(q, dq, u, p):
+    def accel(q, dq, u, sgn, p):
         A, B, C = p[0:3 * n:3], p[1:3 * n:3], p[2:3 * n:3]
         c = compact_config_torque([(t.joint, t.expr, p[3 * n + k]) for k, t in enumerate(terms)], n, q) \
             if terms else ca.DM.zeros(n)
-        return (u - B * dq - C * ca.tanh(dq / eps) - c) / A
+        return (u - B * dq - C * sgn - c) / A
 
     return _Model(tuple(names), start, scale, lower, accel,
                   time_constants=_time_constants(start[0:3 * n:3], start[1:3 * n:3]),
@@ -246,21 +273,82 @@ def auto_substeps(time_constants: np.ndarray, Ts: float, max_substeps: int = 8,
         which = "the smooth Coulomb friction near rest" if friction >= viscous else "the viscous damping"
         tau = np.min(friction_time_constants if friction >= viscous else time_constants)
         raise StiffModelError(f"output error would need {n} RK4 steps per {1e3 * Ts:g} ms sample (at most "
-                              f"{max_substeps}): {which} has a {1e3 * tau:.3g} ms time constant; use least squares, "
-                              f"a larger friction_smoothing or a faster log")
+                              f"{max_substeps}): {which} has a {1e3 * tau:.3g} ms time constant; use least squares"
+                              + (", friction='scheduled', a larger friction_smoothing" if friction >= viscous else "")
+                              + " or a faster log")
     return n
 
 
+#: how Coulomb friction enters the output-error model (:func:`choose_friction`)
+FRICTION_MODELS = ("smooth", "scheduled")
+#: rad/s: a scheduled Coulomb sign needs the warm-start speed beyond this at both ends of
+#: its interval (the smoothed 16 ms potentiometer velocity is off by 0.002-0.03 rad/s rms)
+SIGN_MARGIN = 0.05
+
+
+def choose_friction(model: _Model, Ts: float, friction: str = "auto",
+                    substeps: int | None = None) -> tuple[str, int]:
+    """The friction model and RK4 steps per sample.
+
+    ``"smooth"`` (``tanh(dq / eps)``) follows the friction through reversals and stops, but
+    near rest it is as fast as ``eps inertia / coulomb``, which RK4 must stay stable on: a
+    light link with large Coulomb friction (the UR5's wrist: 0.1 ms) would need a hundred
+    steps per 16 ms sample. ``"scheduled"`` takes the Coulomb direction from the measured
+    velocity where it is sure, constant over the sample, and cuts the uncertain intervals
+    (reversals, stops) out of the shooting chain: exact sticking-free dynamics, no
+    smoothing, only the viscous decay sets the steps; it loses those intervals' information.
+    ``"auto"``: smooth where RK4 can integrate it within :func:`auto_substeps`' limit, else
+    scheduled.
+
+    Raises:
+        ConfigError: an unknown ``friction``.
+        StiffModelError: ``"smooth"`` without ``substeps`` and too stiff; or the viscous decay
+            alone too fast.
+    """
+    if friction not in ("auto",) + FRICTION_MODELS:
+        raise ConfigError(f"unknown friction model {friction!r}; choose auto, {', '.join(FRICTION_MODELS)}")
+    if friction == "smooth" and substeps is not None:
+        return "smooth", int(substeps)
+    if friction in ("auto", "smooth"):
+        try:
+            return "smooth", auto_substeps(model.time_constants, Ts,
+                                           friction_time_constants=model.friction_time_constants)
+        except StiffModelError:
+            if friction == "smooth":
+                raise
+    return "scheduled", int(substeps) if substeps is not None else auto_substeps(model.time_constants, Ts)
+
+
+def _sign_violations(windows, signs, X, n) -> int:
+    """Intervals whose fitted end velocities oppose their scheduled Coulomb sign."""
+    count, col = 0, 0
+    for a, s, L in windows:
+        v = X[n:, col:col + L]
+        sg = signs[a][s:s + L - 1].T
+        bad = (sg != 0) & ((np.sign(v[:, :-1]) != sg) | (np.sign(v[:, 1:]) != sg))
+        count += int(np.any(bad, axis=0).sum())
+        col += L
+    return count
+
+
 # ------------------------------------------------------------------------------- NLP
-def _step_function(m: _Model, n: int, Ts: float, substeps: int) -> ca.Function:
-    """``Phi(x, u, delta)``: one sample period of RK4 under a held ``u``; ``p = p0 + s delta``."""
+def _step_function(m: _Model, n: int, Ts: float, substeps: int, friction: str = "smooth",
+                   eps: float = 0.01) -> ca.Function:
+    """``Phi(x, w, delta)``: one sample period of RK4 under a held input; ``p = p0 + s delta``.
+
+    ``w = (u, s)``, (2n,): the input and the scheduled Coulomb direction ``s`` (``friction=
+    "scheduled"``: ``+-1``, constant over the sample); ``friction="smooth"`` ignores ``s`` and
+    uses ``tanh(dq / eps)`` at every RK4 stage."""
+    if friction not in FRICTION_MODELS:
+        raise ConfigError(f"unknown friction model {friction!r}; choose one of {', '.join(FRICTION_MODELS)}")
     x = ca.SX.sym("x", 2 * n)
-    u = ca.SX.sym("u", n)
+    u = ca.SX.sym("w", 2 * n)
     delta = ca.SX.sym("delta", m.start.size)
     p = m.expand(ca.DM(m.start) + ca.DM(m.scale) * delta)
     p_sym = ca.SX.sym("p", p.shape[0])
     q_sym, dq_sym = ca.SX.sym("q", n), ca.SX.sym("dq", n)
-    acc = ca.Function("acc", [q_sym, dq_sym, u, p_sym], [m.accel(q_sym, dq_sym, u, p_sym)])
+    sgn = ca.tanh(dq_sym / eps) if friction == "smooth" else u[n:]
+    acc = ca.Function("acc", [q_sym, dq_sym, u, p_sym], [m.accel(q_sym, dq_sym, u[:n], sgn, p_sym)])
     h = Ts / substeps
 
     def f(z):
@@ -277,25 +365,53 @@ def _step_function(m: _Model, n: int, Ts: float, substeps: int) -> ca.Function:
 
 
 def _step_jacobian(step: ca.Function, n: int, npar: int) -> ca.Function:
-    """``(x, u, delta) -> (Phi, dPhi/dx, dPhi/ddelta)``, symbolic (SX) once per problem."""
-    x, u, d = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n), ca.SX.sym("d", npar)
+    """``(x, w, delta) -> (Phi, dPhi/dx, dPhi/ddelta)``, symbolic (SX) once per problem."""
+    x, u, d = ca.SX.sym("x", 2 * n), ca.SX.sym("w", 2 * n), ca.SX.sym("d", npar)
     z = step(x, u, d)
     return ca.Function("Phi_jac", [x, u, d], [z, ca.densify(ca.jacobian(z, x)), ca.densify(ca.jacobian(z, d))])
 
 
-def _windows(logs: Sequence[JointLog], window: float | None, min_samples: int) -> list[tuple[int, int, int]]:
+#: samples a window needs to say anything (2: its free initial state fits any two angles)
+MIN_WINDOW_SAMPLES = 3
+
+
+def _windows(logs: Sequence[JointLog], window: float | None, min_samples: int,
+             cuts: dict[int, np.ndarray] | None = None) -> list[tuple[int, int, int]]:
+    """(log, first sample, count) per window: each log cut at the intervals ``cuts[a]``
+    marks (N - 1,) bool, then into ``window`` s pieces; pieces too short to inform are dropped."""
     out = []
     for a, log in enumerate(logs):
         N = log.n_samples
         Ts = float(np.median(np.diff(log.t)))
         L = N if not window else max(int(round(window / Ts)), min_samples)
-        starts = list(range(0, N, L))
-        if len(starts) > 1 and N - starts[-1] < max(min_samples, L // 2):
-            starts.pop()  # a short tail joins the window before it
-        for k, s in enumerate(starts):
-            stop = starts[k + 1] if k + 1 < len(starts) else N
-            out.append((a, s, stop - s))
+        cut = np.flatnonzero(cuts[a]) if cuts is not None and a in cuts else np.zeros(0, int)
+        bounds = np.concatenate([[0], cut + 1, [N]])
+        for first, end in itertools.pairwise(bounds.tolist()):
+            M = end - first
+            if M < MIN_WINDOW_SAMPLES:
+                continue
+            starts = list(range(0, M, L))
+            if len(starts) > 1 and M - starts[-1] < max(min_samples, L // 2):
+                starts.pop()  # a short tail joins the window before it
+            for k, s in enumerate(starts):
+                stop = starts[k + 1] if k + 1 < len(starts) else M
+                out.append((a, first + s, stop - s))
     return out
+
+
+def coulomb_schedule(state: np.ndarray, margin: float) -> np.ndarray:
+    """(N - 1, n) the Coulomb direction over each sample interval, from the warm-start
+    states ``(N, 2n)``: ``+-1`` where the velocity is beyond ``margin`` rad/s with one sign at
+    both ends, 0 where it is not sure (a reversal, a stop, a slow crawl)."""
+    n = state.shape[1] // 2
+    v = state[:, n:]
+    sure = (np.abs(v[:-1]) > margin) & (np.abs(v[1:]) > margin) & (np.sign(v[:-1]) == np.sign(v[1:]))
+    return np.where(sure, np.sign(v[:-1]), 0.0)
+
+
+def _interval_inputs(log: JointLog, signs: np.ndarray, s: int, L: int) -> np.ndarray:
+    """(2n, L - 1) the step functions' ``w = (u, s)`` over samples ``s .. s + L - 2``."""
+    return np.vstack([np.asarray(log.input[s:s + L - 1], float).T, signs[s:s + L - 1].T])
 
 
 def _initial_states(log: JointLog, Ts: float) -> np.ndarray:
@@ -340,7 +456,8 @@ def _check_logs(logs: Sequence[JointLog], n: int, n_params: int) -> list[float]:
 def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: Any, *, form: str = "rigid",
                           input_gain: np.ndarray | None = None, window: float | None = 10.0,
                           batch: float | None = 120.0, substeps: int | None = None,
-                          friction_smoothing: float = 0.01,
+                          friction: str = "auto", friction_smoothing: float = 0.01,
+                          sign_margin: float = SIGN_MARGIN,
                           max_iter: int = 100, tol: float = 1e-8, threads: int = 2, jit: bool = False,
                           progress: Callable[[str, int, int], None] | None = None) -> OutputErrorResult:
     """Fit by output error (see the module docstring).
@@ -360,7 +477,12 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
             Gauss-Newton information), so memory is bounded by one batch whatever the
             length; None: one NLP for everything.
         substeps: RK4 steps per sample period; None: :func:`auto_substeps`.
+        friction: how Coulomb friction enters the model (:func:`choose_friction`):
+            ``"smooth"`` ``tanh(dq / eps)``; ``"scheduled"`` the sign of the measured
+            velocity, constant over each sample, the intervals where it is not sure cut out
+            of the shooting chain; ``"auto"``: smooth where RK4 can integrate it.
         friction_smoothing: ``eps`` in ``tanh(dq / eps)``, rad/s.
+        sign_margin: rad/s, the warm-start speed beyond which a scheduled sign is sure.
         max_iter, tol: IPOPT's (per batch).
         threads: CPU threads for the shooting constraints.
         progress: ``progress(stage, done, total)``; stage ``"batch"`` counts the NLPs.
@@ -391,28 +513,39 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     else:
         raise ConfigError(f"unknown form {form!r}; choose 'rigid' or 'compact'")
     periods = _check_logs(logs, n, model.start.size)
-    if substeps is None:
-        substeps = auto_substeps(model.time_constants, min(periods),
-                                 friction_time_constants=model.friction_time_constants)
-    windows = _windows(logs, window, min_samples=max(20, 2 * model.start.size))
+    friction, substeps = choose_friction(model, min(periods), friction, substeps)
+    init = {a: _initial_states(log, periods[a]) for a, log in enumerate(logs)}
+    if friction == "scheduled":
+        signs = {a: coulomb_schedule(init[a], sign_margin) for a in init}
+        cuts = {a: np.any(sg == 0, axis=1) for a, sg in signs.items()}
+    else:
+        signs = {a: np.zeros((log.n_samples - 1, n)) for a, log in enumerate(logs)}
+        cuts = None
+    windows = _windows(logs, window, min_samples=max(20, 2 * model.start.size), cuts=cuts)
+    if not windows:
+        raise ConfigError("no stretch of the logs keeps every joint's direction of motion for 3 samples: "
+                          "the scheduled Coulomb friction has nothing to fit; record a faster motion")
+    intervals = sum(log.n_samples - 1 for log in logs)
+    cut_fraction = 1.0 - sum(w[2] - 1 for w in windows) / max(intervals, 1)
     batches = _batches(windows, periods, batch)
     say = progress or (lambda stage, done, total: None)
     npar = model.start.size
-    steps = {Ts: _step_function(model, n, Ts, substeps) for Ts in sorted(set(periods))}
-    init = {a: _initial_states(log, periods[a]) for a, log in enumerate(logs)}
+    steps = {Ts: _step_function(model, n, Ts, substeps, friction, eps) for Ts in sorted(set(periods))}
 
     d = np.zeros(npar)
     info = np.zeros((npar, npar))  # sum over batches of the output sensitivities' S'S
     sq_res, n_res, n_states = 0.0, 0, 0
     res_joint = np.zeros(n)
     statuses, iterations = [], 0
+    violations = 0
     for k, group in enumerate(batches):
         say("batch", k, len(batches))
-        sol = _solve_batch(model, steps, group, logs, periods, init, d, info, n, max_iter, tol, threads, jit)
+        sol = _solve_batch(model, steps, group, logs, periods, init, signs, d, info, n, max_iter, tol, threads, jit)
         d = sol["delta"]
         statuses.append(sol["status"])
         iterations += sol["iterations"]
-        info = info + _information(steps, sol["windows"], logs, periods, sol["X"], d, n, npar)
+        info = info + _information(steps, sol["windows"], logs, periods, signs, sol["X"], d, n, npar)
+        violations += _sign_violations(sol["windows"], signs, sol["X"], n)
         res = sol["residual"]
         sq_res += float(np.sum(res ** 2))
         res_joint += np.sum(res ** 2, axis=1)
@@ -428,7 +561,10 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
                       f"{len(batches)} batch(es))", RuntimeWarning, stacklevel=2)
     values = np.maximum(model.start + model.scale * d, model.lower)  # IPOPT's interior may overshoot a bound by ~1e-9
     rms = np.sqrt(res_joint / max(n_res // n, 1))
-    rms_start = _start_rms(steps, windows, logs, periods, init, npar, n)
+    rms_start = _start_rms(steps, windows, logs, periods, init, signs, npar, n)
+    if friction == "scheduled" and violations:
+        warnings.warn(f"{violations} sample interval(s) end with a velocity against their scheduled Coulomb sign; "
+                      f"a larger sign_margin (now {sign_margin} rad/s) cuts them out", RuntimeWarning, stacklevel=2)
     # Gauss-Newton covariance: residual variance over the information of every batch
     sigma2 = sq_res / max(n_res - npar - n_states, 1)
     cov = sigma2 * np.linalg.pinv(info) * np.outer(model.scale, model.scale)
@@ -456,7 +592,8 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     say("done", 1, 1)
     return OutputErrorResult(form, model.names, values, std, model.start.copy(), cov, theta, compact, rms,
                              rms_start, ipopt, windows, eps, substeps, time.perf_counter() - t_start, weak,
-                             measurements=n_res, information=information)
+                             measurements=n_res, information=information, friction=friction,
+                             cut_fraction=cut_fraction, sign_violations=violations)
 
 
 def _batches(windows: list[tuple[int, int, int]], periods: list[float],
@@ -470,7 +607,8 @@ def _batches(windows: list[tuple[int, int, int]], periods: list[float],
 
 
 def _solve_batch(model: _Model, steps: dict[float, ca.Function], windows: list[tuple[int, int, int]],
-                 logs: Sequence[JointLog], periods: list[float], init: dict[int, np.ndarray], d_prior: np.ndarray,
+                 logs: Sequence[JointLog], periods: list[float], init: dict[int, np.ndarray],
+                 signs: dict[int, np.ndarray], d_prior: np.ndarray,
                  info_prior: np.ndarray, n: int, max_iter: int, tol: float, threads: int,
                  jit: bool) -> dict[str, Any]:
     """One multiple-shooting NLP over ``windows``, with the Gaussian prior
@@ -495,7 +633,7 @@ def _solve_batch(model: _Model, steps: dict[float, ca.Function], windows: list[t
             X0[:, col:col + L] = init[a][s:s + L].T
             cur += list(range(col, col + L - 1))
             nxt += list(range(col + 1, col + L))
-            U.append(np.asarray(log.input[s:s + L - 1], float).T)
+            U.append(_interval_inputs(log, signs[a], s, L))
             col += L
         if not cur:
             continue
@@ -550,12 +688,12 @@ def _solve_batch(model: _Model, steps: dict[float, ca.Function], windows: list[t
             "iterations": int(stats.get("iter_count", 0))}
 
 
-def _start_rms(steps, windows, logs, periods, init, npar, n) -> np.ndarray:
+def _start_rms(steps, windows, logs, periods, init, signs, npar, n) -> np.ndarray:
     """rad per joint: one-sample-ahead angle error of the warm start (a diagnostic)."""
     err = []
     for a, s, L in windows:
         x = init[a][s:s + L - 1].T
-        u = np.asarray(logs[a].input[s:s + L - 1], float).T
+        u = _interval_inputs(logs[a], signs[a], s, L)
         pred = np.asarray(steps[periods[a]].map(L - 1)(x, u, np.zeros(npar)))
         err.append((pred[:n] - logs[a].q[s + 1:s + L].T))
     e = np.hstack(err)
@@ -605,7 +743,7 @@ def _assemble_jacobian(parts, blocks, n, npar, n_g, nz) -> ca.MX:
 RESTART_GROWTH = 1e3
 
 
-def _information(steps, windows, logs, periods, Xopt, d_opt, n, npar) -> np.ndarray:
+def _information(steps, windows, logs, periods, signs, Xopt, d_opt, n, npar) -> np.ndarray:
     """(npar, npar) Gauss-Newton information ``sum S'S`` of ``delta`` over ``windows``: output
     sensitivities to (delta, initial state) propagated through the step Jacobians at the
     optimum, the initial state eliminated (Schur complement, by QR), so the cost is linear
@@ -629,7 +767,7 @@ def _information(steps, windows, logs, periods, Xopt, d_opt, n, npar) -> np.ndar
 
     for a, s, L in windows:
         x = Xopt[:, col:col + L - 1]
-        u = np.asarray(logs[a].input[s:s + L - 1], float).T
+        u = _interval_inputs(logs[a], signs[a], s, L)
         _, Jx, Jd = jac_fns[periods[a]].map(L - 1)(x, u, d_opt)
         Jx = np.asarray(Jx).reshape(m, L - 1, m).transpose(1, 0, 2)
         Jd = np.asarray(Jd).reshape(m, L - 1, npar).transpose(1, 0, 2)

@@ -190,3 +190,56 @@ def test_rk4_substeps_follow_the_fastest_time_constant():
         auto_substeps(np.array([0.01]), 0.016, friction_time_constants=np.array([6.7e-5]))
     with pytest.raises(StiffModelError, match="viscous"):
         auto_substeps(np.array([1e-5]), 0.016)
+
+
+def test_scheduled_friction_is_exact_on_a_clean_log(arm):
+    """Coulomb friction as the sign of the measured velocity, the unsure intervals cut out:
+    no smoothing left, so a noise-free log is reproduced to the simulator's own accuracy
+    (the smooth model's creep at rest costs it 1e-5 rad and a percent on a Coulomb term)."""
+    log = _log(noise=False, duration=12.0)
+    fit = fit_rigid(arm, [condition(log)], arm.actuators.input_gain)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        oe = identify_output_error(arm, [log], fit, friction="scheduled")
+    truth = _truth_beta(fit, log)
+    assert oe.friction == "scheduled" and oe.sign_violations == 0
+    assert 0.05 < oe.cut_fraction < 0.5
+    assert np.all(oe.rms < 1e-7), oe.rms
+    assert np.max(_rel(oe.values, truth)) < 1e-3
+    assert oe.to_dict()["friction"] == "scheduled"
+
+
+def test_coulomb_schedule_cuts_reversals_and_stops():
+    from ident.output_error import _windows, coulomb_schedule
+
+    v = np.array([[0.5, 1.0], [0.3, 1.0], [0.01, 1.0], [-0.2, 1.0], [-0.4, 1.0], [-0.4, 0.0], [-0.4, 1.0]])
+    state = np.hstack([np.zeros_like(v), v])
+    signs = coulomb_schedule(state, margin=0.05)
+    np.testing.assert_array_equal(signs, [[1, 1], [0, 1], [0, 1], [-1, 1], [-1, 0], [-1, 0]])
+    # a log of 10 samples cut at intervals 1-2 (reversal) and 5: windows [0, 1], [3..5], [6..9];
+    # the first has two samples only (its free initial state fits them): dropped
+    log = replace(_log(noise=False, duration=1.0), t=np.arange(10) * 0.016)
+    cuts = np.zeros(9, bool)
+    cuts[[1, 2, 5]] = True
+    assert _windows([log], None, 3, {0: cuts}) == [(0, 3, 3), (0, 6, 4)]
+    assert _windows([log], None, 3) == [(0, 0, 10)]
+
+
+def test_auto_friction_is_smooth_unless_rk4_cannot_integrate_it():
+    from types import SimpleNamespace
+
+    from ident.output_error import choose_friction
+
+    paper = SimpleNamespace(time_constants=np.array([0.19, 0.16, 0.01]),
+                            friction_time_constants=np.array([0.3, 0.2, 5.7e-3]))
+    wrist = SimpleNamespace(time_constants=np.array([0.2, 0.016]), friction_time_constants=np.array([0.3, 1e-4]))
+    assert choose_friction(paper, 0.016) == ("smooth", 4)
+    assert choose_friction(wrist, 0.016) == ("scheduled", 3)   # the viscous 16 ms decay alone
+    assert choose_friction(wrist, 0.016, "scheduled", substeps=5) == ("scheduled", 5)
+    with pytest.raises(StiffModelError, match="smooth Coulomb friction near rest"):
+        choose_friction(wrist, 0.016, "smooth")
+    with pytest.raises(StiffModelError, match="viscous"):
+        choose_friction(SimpleNamespace(time_constants=np.array([1e-5]), friction_time_constants=np.array([1.0])),
+                        0.016)
+    with pytest.raises(ConfigError, match="unknown friction model"):
+        choose_friction(paper, 0.016, "stribeck")

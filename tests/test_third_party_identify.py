@@ -116,19 +116,47 @@ def test_friction_overrides_are_checked():
         simulate(SimulateRequest(plant="eq19", duration=0.1, viscous=(1.0, 1.0, 1.0)))
 
 
-def test_auto_method_falls_back_to_least_squares_when_output_error_would_be_stiff(with_friction, tmp_path):
-    """The UR5's wrist (light links, 1.5 N m of Coulomb friction) makes the smooth friction of
-    output error far too stiff for RK4 at 16 ms: auto says so and uses least squares."""
+@pytest.mark.slow
+def test_output_error_with_scheduled_friction_on_the_ur5_with_friction(with_friction, tmp_path):
+    """The UR5's wrist (light links, 1.5 N m of Coulomb friction) makes the smooth friction
+    of output error far too stiff for RK4 at 16 ms; auto then schedules the Coulomb sign from
+    the measured velocity (no stiffness left) and improves on least squares."""
     log, _, _ = with_friction
     path = tmp_path / "ur5.parquet"
+    write_log(log, path)
+    import warnings
+
+    from ident.output_error import ExcitationWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5))
+    source = result.model_file.source
+    assert source["method"] == "output-error" and source["method_requested"] == "auto"
+    oe = source["output_error"]["rigid"]
+    assert oe["friction"] == "scheduled" and oe["sign_violations"] <= 3
+    assert 0.05 < oe["cut_fraction"] < 0.5
+    t = result.truth
+    # least squares is good on this fast arm (0.21 % here); output error still gains on it
+    assert t["base_median_rel_error"] < 0.01 and t["base_median_rel_error"] < 0.9 * t["base_median_rel_error_ls"], t
+    assert result.model_file.rigid_body["physically_consistent"] and result.rigid.consistent_cost < 1.05
+    for kind in ("viscous", "coulomb"):
+        assert max(t["friction_rel_error"][kind]) < 0.02, (kind, t["friction_rel_error"][kind])
+
+
+def test_auto_method_falls_back_to_least_squares_when_output_error_would_be_stiff(tmp_path):
+    """A wrist damped faster than RK4 can follow at 16 ms in 8 steps (5 N m s/rad on 0.016 kg m^2:
+    3 ms) is stiff for either friction model: auto says so and uses least squares."""
+    request = SimulateRequest(**{**REQUEST.__dict__, "duration": 12.0, **FRICTION,
+                                 "viscous": FRICTION["viscous"][:5] + (5.0,)})
+    log, _ = simulate(request)
+    path = tmp_path / "ur5_stiff.parquet"
     write_log(log, path)
     result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5))
     source = result.model_file.source
     assert source["method"] == "least-squares" and source["method_requested"] == "auto"
-    assert "output error refused" in source["method_reason"] and "RK4 steps" in source["method_reason"]
-    assert result.model_file.rigid_body["physically_consistent"] and result.rigid.consistent_cost < 1.001
-    for kind in ("viscous", "coulomb"):
-        assert max(result.truth["friction_rel_error"][kind]) < 0.03
+    assert "output error refused" in source["method_reason"] and "viscous damping" in source["method_reason"]
+    assert result.model_file.rigid_body["physically_consistent"]
 
 
 @pytest.mark.slow
