@@ -68,6 +68,13 @@ OUTPUT_ERROR_PERIOD = 4e-3
 METHODS = ("auto", "least-squares", "output-error")
 
 
+def std_ratio(std: np.ndarray, std_reference: np.ndarray) -> float:
+    """Median over the base parameters of ``std / std_reference`` (< 1: the first is better
+    determined); ``auto`` keeps output error only below 1."""
+    ref = np.asarray(std_reference, float)
+    return float(np.median(np.asarray(std, float) / np.maximum(ref, 1e-12 * max(float(ref.max()), 1e-300))))
+
+
 def choose_method(logs: list[JointLog], requested: str = "auto") -> tuple[str, str]:
     """``(method, reason)``: what ``auto`` picks for these logs.
 
@@ -261,14 +268,24 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
             if request.method != "auto":
                 raise
             method, method_reason = "least-squares", f"output error refused: {exc}"
-            if request.consistent:  # the fit above skipped its consistent stage for output error
-                rigid = rigid_ls = fit_rigid(robot, train, gains[0], offset=request.offset, consistent=True)
+        else:
+            ratio = std_ratio(oe_rigid.std, rigid.ls.std)
+            if request.method == "auto" and ratio >= 1.0:
+                # the scheduled friction cuts the reversals out; where they carry the
+                # Coulomb terms (the paper's arm) that can lose more than it gains
+                method, method_reason = "least-squares", (
+                    f"output error ({oe_rigid.friction} friction) determines the base parameters less well than "
+                    f"least squares here (median std ratio {ratio:.2f})")
+        if method == "least-squares" and request.consistent:
+            # the fit above skipped its consistent stage for output error
+            rigid = rigid_ls = fit_rigid(robot, train, gains[0], offset=request.offset, consistent=True)
     if method == "output-error":
         from ident.rigid_fit import refit_from_estimate
 
         rigid = refit_from_estimate(rigid, oe_rigid.values, oe_rigid.cov, oe_rigid.measurements,
                                     consistent=request.consistent, information=oe_rigid.information)
-        output_error = {"rigid": oe_rigid.to_dict()}
+        output_error = {"rigid": {**oe_rigid.to_dict(), "std_ratio_to_least_squares": std_ratio(oe_rigid.std,
+                                                                                               rigid_ls.ls.std)}}
         if compact_method == "output-error":
             oe_compact = identify_output_error(robot, logs, compact, form="compact",
                                                friction=request.friction_model, progress=oe_progress("compact"))

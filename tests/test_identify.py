@@ -207,6 +207,7 @@ def test_auto_method_picks_output_error_for_slow_angle_only_logs(tmp_path):
     assert source["method"] == "output-error" and source["method_requested"] == "auto"
     assert "16 ms" in source["method_reason"]
     assert set(source["output_error"]) == {"rigid"} and source["compact_method"] == "least-squares"
+    assert source["output_error"]["rigid"]["std_ratio_to_least_squares"] < 0.6
     assert result.model_file.rigid_body["physically_consistent"]
     t = result.truth
     assert t["base_median_rel_error"] < 0.01 and t["base_median_rel_error"] < 0.5 * t["base_median_rel_error_ls"]
@@ -224,6 +225,24 @@ def test_auto_method_picks_output_error_for_slow_angle_only_logs(tmp_path):
     rmse_true, _ = errors(predict_rigid(robot, layout, theta_true, eq), eq.u * gain, eq.mask)
     rmse_id, _ = errors(predict_rigid(robot, layout, result.rigid.theta, eq), eq.u * gain, eq.mask)
     assert np.all(rmse_id <= 1.05 * rmse_true), rmse_id / rmse_true
+
+
+def test_auto_keeps_least_squares_when_output_error_would_determine_less(tmp_path):
+    """On the paper's arm the reversals carry the Coulomb terms; the scheduled friction cuts
+    them out and its estimate is less well determined than least squares' (std ratio > 1):
+    auto then keeps least squares and says why."""
+    log, _ = simulate(SimulateRequest(duration=30.0, rate=62.5, noise=True, velocity=False, seed=5,
+                                      trajectory=EXCITATION))
+    path = tmp_path / "log.parquet"
+    write_log(log, path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF, friction_model="scheduled"))
+    source = result.model_file.source
+    assert source["method"] == "least-squares" and source["method_requested"] == "auto"
+    assert "scheduled friction" in source["method_reason"] and "less well than least squares" in source["method_reason"]
+    assert source["output_error"] == {}
+    assert result.model_file.rigid_body["physically_consistent"] and result.rigid.consistent_cost < 1.05
 
 
 def test_explicit_output_error_refines_both_forms(tmp_path):

@@ -135,7 +135,7 @@ def test_output_error_with_scheduled_friction_on_the_ur5_with_friction(with_fric
     assert source["method"] == "output-error" and source["method_requested"] == "auto"
     oe = source["output_error"]["rigid"]
     assert oe["friction"] == "scheduled" and oe["sign_violations"] <= 3
-    assert 0.05 < oe["cut_fraction"] < 0.5
+    assert 0.05 < oe["cut_fraction"] < 0.5 and oe["std_ratio_to_least_squares"] < 0.5
     t = result.truth
     # least squares is good on this fast arm (0.21 % here); output error still gains on it
     assert t["base_median_rel_error"] < 0.01 and t["base_median_rel_error"] < 0.9 * t["base_median_rel_error_ls"], t
