@@ -270,9 +270,11 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
             method, method_reason = "least-squares", f"output error refused: {exc}"
         else:
             ratio = std_ratio(oe_rigid.std, rigid.ls.std)
-            if request.method == "auto" and ratio >= 1.0:
+            if request.method == "auto" and oe_rigid.friction == "scheduled" and ratio >= 1.0:
                 # the scheduled friction cuts the reversals out; where they carry the
-                # Coulomb terms (the paper's arm) that can lose more than it gains
+                # Coulomb terms (the paper's arm) that can lose more than it gains (the
+                # smooth one is the benchmarked case, kept: on a noise-free log the two std
+                # are both model error and say nothing of the methods)
                 method, method_reason = "least-squares", (
                     f"output error ({oe_rigid.friction} friction) determines the base parameters less well than "
                     f"least squares here (median std ratio {ratio:.2f})")

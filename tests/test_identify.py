@@ -294,3 +294,18 @@ def test_a_long_log_conditioned_in_pieces_gives_the_whole_log_fit(logs):
     ca_, cb = (fit_compact([e], terms, log.joint_names, "voltage").model for e in (whole, chunked))
     np.testing.assert_allclose(cb.inertia, ca_.inertia, rtol=1e-7)
     assert not isinstance(condition_long(log), ChunkedEquations)  # short logs stay whole
+
+
+def test_cli_friction_model_reaches_output_error_and_is_reported(tmp_path):
+    log, _ = simulate(SimulateRequest(duration=10.0, rate=62.5, noise=True, velocity=False, seed=2,
+                                      trajectory=EXCITATION))
+    path = tmp_path / "log.parquet"
+    write_log(log, path)
+    out = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "identify", str(path), "--urdf", URDF,
+                          "--method", "output-error", "--friction-model", "scheduled", "-o", str(tmp_path / "m.json")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "output error: scheduled Coulomb friction" in out.stdout and "of sample intervals cut" in out.stdout
+    model = read_model_file(tmp_path / "m.json")
+    assert model.source["output_error"]["rigid"]["friction"] == "scheduled"
+    assert model.source["output_error"]["compact"]["friction"] == "scheduled"
