@@ -14,7 +14,8 @@ friction is too stiff for RK4 at 16 ms: output error schedules the Coulomb sign 
 (``ident.output_error.choose_friction``) and the Coulomb errors are printed too.
 
 ``--friction smooth scheduled`` fits the paper's arm with each friction model in turn
-(default: ``auto``, which is smooth there).
+(default: ``auto``, which is smooth there). ``--random-trajectory`` plays ``simulate``'s random
+trajectory instead of the designed one (joint 3 then dwells near rest).
 
 ``--memory`` also fits logs of growing length (each in its own process, ``batch`` s per
 NLP) and prints the peak resident memory: bounded by one batch, not by the log.
@@ -49,8 +50,8 @@ from sim.simulate import SimulateRequest, simulate  # noqa: E402
 TRAJ = str(ROOT / "urdf" / "dd_arm.excitation.json")
 
 
-def _log(duration: float, seed: int):
-    return simulate(SimulateRequest(rate=62.5, noise=True, velocity=False, duration=duration, trajectory=TRAJ,
+def _log(duration: float, seed: int, trajectory: str | None = TRAJ):
+    return simulate(SimulateRequest(rate=62.5, noise=True, velocity=False, duration=duration, trajectory=trajectory,
                                     plant="urdf", seed=seed))[0]
 
 
@@ -120,6 +121,8 @@ def main() -> None:
     parser.add_argument("--ur5", action="store_true", help="also the UR5 (third-party arm)")
     parser.add_argument("--ur5-seeds", type=int, nargs="+", default=[0], help="seeds of the UR5 logs")
     parser.add_argument("--batch", type=float, default=60.0, help="s per NLP for --memory")
+    parser.add_argument("--random-trajectory", action="store_true",
+                        help="the paper's arm on simulate's random trajectory instead of the designed one")
     parser.add_argument("--friction", nargs="+", default=["auto"], choices=["auto", "smooth", "scheduled"],
                         help="output error's friction model(s) on the paper's arm")
     parser.add_argument("--memory-child", default=None, help=argparse.SUPPRESS)
@@ -131,9 +134,10 @@ def main() -> None:
     oe_names = {fr: "output error" if len(args.friction) == 1 else f"OE {fr}" for fr in args.friction}
     rows = {"least squares": [], **{name: [] for name in oe_names.values()}}
     z_scores = {name: [] for name in oe_names.values()}
-    print(f"paper's arm, {args.duration:g} s at 16 ms, potentiometer noise, no velocity, closed loop")
+    print(f"paper's arm, {args.duration:g} s at 16 ms, potentiometer noise, no velocity, closed loop, "
+          + ("simulate's random trajectory" if args.random_trajectory else "the designed excitation"))
     for seed in args.seeds:
-        log = _log(args.duration, seed)
+        log = _log(args.duration, seed, None if args.random_trajectory else TRAJ)
         t0 = time.perf_counter()
         fit = fit_rigid(robot, [condition(log)], robot.actuators.input_gain, consistent=False)
         t_ls = time.perf_counter() - t0

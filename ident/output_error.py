@@ -284,10 +284,13 @@ FRICTION_MODELS = ("smooth", "scheduled")
 #: rad/s: a scheduled Coulomb sign needs the warm-start speed beyond this at both ends of
 #: its interval (the smoothed 16 ms potentiometer velocity is off by 0.002-0.03 rad/s rms)
 SIGN_MARGIN = 0.05
+#: the largest share of a log a joint may spend below :data:`SIGN_MARGIN` for ``auto`` to
+#: pick the smooth friction (:func:`choose_friction`)
+SLOW_FRACTION_LIMIT = 0.15
 
 
-def choose_friction(model: _Model, Ts: float, friction: str = "auto",
-                    substeps: int | None = None) -> tuple[str, int]:
+def choose_friction(model: _Model, Ts: float, friction: str = "auto", substeps: int | None = None,
+                    slow_fraction: float = 0.0) -> tuple[str, int]:
     """The friction model and RK4 steps per sample.
 
     ``"smooth"`` (``tanh(dq / eps)``) follows the friction through reversals and stops, but
@@ -297,8 +300,14 @@ def choose_friction(model: _Model, Ts: float, friction: str = "auto",
     velocity where it is sure, constant over the sample, and cuts the uncertain intervals
     (reversals, stops) out of the shooting chain: exact sticking-free dynamics, no
     smoothing, only the viscous decay sets the steps; it loses those intervals' information.
-    ``"auto"``: smooth where RK4 can integrate it within :func:`auto_substeps`' limit, else
-    scheduled.
+    ``"auto"``: smooth where RK4 can integrate it within :func:`auto_substeps`' limit and no
+    joint spends more than :data:`SLOW_FRACTION_LIMIT` of the log below ``sign_margin``
+    (``slow_fraction``: the largest such share over the joints), else scheduled. Near rest
+    ``tanh`` makes a stuck joint creep and a slow one feel less than its friction: on
+    ``simulate``'s random trajectory (joint 3 under 0.05 rad/s 83 % of the time, stuck 9 %)
+    the smooth fit of a noise-free log is 9.8 % off (median base), least squares 0.12 %,
+    the scheduled one exact; on the designed excitation (at most 9 % slow) the smooth fit
+    is unbiased.
 
     Raises:
         ConfigError: an unknown ``friction``.
@@ -307,15 +316,17 @@ def choose_friction(model: _Model, Ts: float, friction: str = "auto",
     """
     if friction not in ("auto",) + FRICTION_MODELS:
         raise ConfigError(f"unknown friction model {friction!r}; choose auto, {', '.join(FRICTION_MODELS)}")
-    if friction == "smooth" and substeps is not None:
-        return "smooth", int(substeps)
-    if friction in ("auto", "smooth"):
+    def smooth_steps() -> int:
+        return auto_substeps(model.time_constants, Ts, friction_time_constants=model.friction_time_constants)
+
+    if friction == "smooth":
+        return "smooth", int(substeps) if substeps is not None else smooth_steps()
+    if friction == "auto" and slow_fraction <= SLOW_FRACTION_LIMIT:
         try:
-            return "smooth", auto_substeps(model.time_constants, Ts,
-                                           friction_time_constants=model.friction_time_constants)
+            n = smooth_steps()
+            return "smooth", int(substeps) if substeps is not None else n
         except StiffModelError:
-            if friction == "smooth":
-                raise
+            pass
     return "scheduled", int(substeps) if substeps is not None else auto_substeps(model.time_constants, Ts)
 
 
@@ -513,8 +524,10 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     else:
         raise ConfigError(f"unknown form {form!r}; choose 'rigid' or 'compact'")
     periods = _check_logs(logs, n, model.start.size)
-    friction, substeps = choose_friction(model, min(periods), friction, substeps)
     init = {a: _initial_states(log, periods[a]) for a, log in enumerate(logs)}
+    speeds = np.abs(np.vstack([x[:, n:] for x in init.values()]))
+    slow_fraction = float(np.max(np.mean(speeds < sign_margin, axis=0)))
+    friction, substeps = choose_friction(model, min(periods), friction, substeps, slow_fraction)
     if friction == "scheduled":
         signs = {a: coulomb_schedule(init[a], sign_margin) for a in init}
         cuts = {a: np.any(sg == 0, axis=1) for a, sg in signs.items()}

@@ -225,7 +225,7 @@ def test_coulomb_schedule_cuts_reversals_and_stops():
     assert _windows([log], None, 3) == [(0, 0, 10)]
 
 
-def test_auto_friction_is_smooth_unless_rk4_cannot_integrate_it():
+def test_auto_friction_is_smooth_unless_rk4_cannot_integrate_it_or_the_joints_dwell_near_rest():
     from types import SimpleNamespace
 
     from ident.output_error import choose_friction
@@ -236,6 +236,11 @@ def test_auto_friction_is_smooth_unless_rk4_cannot_integrate_it():
     assert choose_friction(paper, 0.016) == ("smooth", 4)
     assert choose_friction(wrist, 0.016) == ("scheduled", 3)   # the viscous 16 ms decay alone
     assert choose_friction(wrist, 0.016, "scheduled", substeps=5) == ("scheduled", 5)
+    assert choose_friction(paper, 0.016, substeps=6) == ("smooth", 6)
+    # joints that spend long near rest: tanh's creep would bias the smooth fit
+    assert choose_friction(paper, 0.016, slow_fraction=0.1) == ("smooth", 4)
+    assert choose_friction(paper, 0.016, slow_fraction=0.5) == ("scheduled", 4)
+    assert choose_friction(paper, 0.016, "smooth", slow_fraction=0.5) == ("smooth", 4)
     with pytest.raises(StiffModelError, match="smooth Coulomb friction near rest"):
         choose_friction(wrist, 0.016, "smooth")
     with pytest.raises(StiffModelError, match="viscous"):
@@ -243,3 +248,20 @@ def test_auto_friction_is_smooth_unless_rk4_cannot_integrate_it():
                         0.016)
     with pytest.raises(ConfigError, match="unknown friction model"):
         choose_friction(paper, 0.016, "stribeck")
+
+
+def test_smooth_friction_is_biased_where_a_joint_dwells_near_rest_and_auto_avoids_it(arm):
+    """simulate's random trajectory keeps joint 3 under 0.05 rad/s most of the time (and stuck
+    for a while): tanh's creep there biases the smooth fit of a noise-free log by several
+    percent, while the scheduled model, which auto picks for such a log, stays exact."""
+    log, loop = simulate(SimulateRequest(rate=62.5, noise=False, velocity=False, duration=20.0, plant="urdf", seed=3))
+    assert np.mean(np.abs(loop.dq[:, 2]) < 0.05) > 0.5
+    fit = fit_rigid(arm, [condition(log)], arm.actuators.input_gain, consistent=False)
+    truth = _truth_beta(fit, log)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        smooth = identify_output_error(arm, [log], fit, friction="smooth")
+        auto = identify_output_error(arm, [log], fit)
+    assert np.median(_rel(smooth.values, truth)) > 0.01
+    assert auto.friction == "scheduled"
+    assert np.median(_rel(auto.values, truth)) < 1e-3
