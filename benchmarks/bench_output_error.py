@@ -50,8 +50,8 @@ from sim.simulate import SimulateRequest, simulate  # noqa: E402
 TRAJ = str(ROOT / "urdf" / "dd_arm.excitation.json")
 
 
-def _log(duration: float, seed: int, trajectory: str | None = TRAJ):
-    return simulate(SimulateRequest(rate=62.5, noise=True, velocity=False, duration=duration, trajectory=trajectory,
+def _log(duration: float, seed: int, trajectory: str | None = TRAJ, noise: bool = True):
+    return simulate(SimulateRequest(rate=62.5, noise=noise, velocity=False, duration=duration, trajectory=trajectory,
                                     plant="urdf", seed=seed))[0]
 
 
@@ -121,6 +121,7 @@ def main() -> None:
     parser.add_argument("--ur5", action="store_true", help="also the UR5 (third-party arm)")
     parser.add_argument("--ur5-seeds", type=int, nargs="+", default=[0], help="seeds of the UR5 logs")
     parser.add_argument("--batch", type=float, default=60.0, help="s per NLP for --memory")
+    parser.add_argument("--clean", action="store_true", help="noise-free angles (model error only)")
     parser.add_argument("--random-trajectory", action="store_true",
                         help="the paper's arm on simulate's random trajectory instead of the designed one")
     parser.add_argument("--friction", nargs="+", default=["auto"], choices=["auto", "smooth", "scheduled"],
@@ -134,10 +135,11 @@ def main() -> None:
     oe_names = {fr: "output error" if len(args.friction) == 1 else f"OE {fr}" for fr in args.friction}
     rows = {"least squares": [], **{name: [] for name in oe_names.values()}}
     z_scores = {name: [] for name in oe_names.values()}
-    print(f"paper's arm, {args.duration:g} s at 16 ms, potentiometer noise, no velocity, closed loop, "
+    print(f"paper's arm, {args.duration:g} s at 16 ms, " + ("no noise" if args.clean else "potentiometer noise")
+          + ", no velocity, closed loop, "
           + ("simulate's random trajectory" if args.random_trajectory else "the designed excitation"))
     for seed in args.seeds:
-        log = _log(args.duration, seed, None if args.random_trajectory else TRAJ)
+        log = _log(args.duration, seed, None if args.random_trajectory else TRAJ, noise=not args.clean)
         t0 = time.perf_counter()
         fit = fit_rigid(robot, [condition(log)], robot.actuators.input_gain, consistent=False)
         t_ls = time.perf_counter() - t0
