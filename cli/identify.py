@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output error's Coulomb friction: smooth tanh(dq/eps) through reversals and stops, or "
                         "scheduled (the sign of the measured velocity, unsure intervals cut out: for light links "
                         "with large friction, where the smooth model is too stiff for RK4). Default auto: smooth "
-                        "where RK4 can integrate it, else scheduled")
+                        "where RK4 can integrate it and no joint dwells near rest, else scheduled")
     p.add_argument("-o", "--output", required=True, help="model.json to write")
     p.add_argument("--urdf-out", default=None, help="also write the identified URDF (and its actuator file)")
     p.add_argument("--report", default=None, metavar="DIR", help="write plots and verdict.json into DIR")

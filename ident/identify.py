@@ -46,9 +46,8 @@ class IdentifyRequest:
             :func:`choose_method`), ``least-squares``, or ``output-error`` (the least-squares
             estimate refined by simulating the model over the logged inputs,
             :mod:`ident.output_error`).
-        friction_model: output error's Coulomb friction: ``auto`` (smooth where RK4 can
-            integrate it, else scheduled), ``smooth`` or ``scheduled``
-            (:func:`ident.output_error.choose_friction`).
+        friction_model: output error's Coulomb friction: ``auto``, ``smooth`` or ``scheduled``
+            (:func:`ident.output_error.choose_friction` says what ``auto`` picks).
     """
 
     logs: tuple[str, ...]
@@ -70,7 +69,7 @@ METHODS = ("auto", "least-squares", "output-error")
 
 def std_ratio(std: np.ndarray, std_reference: np.ndarray) -> float:
     """Median over the base parameters of ``std / std_reference`` (< 1: the first is better
-    determined); ``auto`` keeps output error only below 1."""
+    determined); ``auto`` keeps a scheduled output-error fit only below 1."""
     ref = np.asarray(std_reference, float)
     return float(np.median(np.asarray(std, float) / np.maximum(ref, 1e-12 * max(float(ref.max()), 1e-300))))
 
@@ -211,6 +210,11 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
         raise ConfigError("identify needs at least one log")
     if request.method not in METHODS:
         raise ConfigError(f"unknown method {request.method!r}; available: {', '.join(METHODS)}")
+    from ident.output_error import FRICTION_MODELS
+
+    if request.friction_model not in ("auto",) + FRICTION_MODELS:
+        raise ConfigError(f"unknown friction model {request.friction_model!r}; available: auto, "
+                          f"{', '.join(FRICTION_MODELS)}")
     robot = load_robot(request.urdf)
     logs = [_load(p, robot, request.input_kind) for p in request.logs]
     kinds = {log.input_kind for log in logs}
@@ -269,7 +273,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
                 raise
             method, method_reason = "least-squares", f"output error refused: {exc}"
         else:
-            ratio = std_ratio(oe_rigid.std, rigid.ls.std)
+            ratio = std_ratio(oe_rigid.std, rigid_ls.ls.std)
             if request.method == "auto" and oe_rigid.friction == "scheduled" and ratio >= 1.0:
                 # the scheduled friction cuts the reversals out; where they carry the
                 # Coulomb terms (the paper's arm) that can lose more than it gains (the
@@ -286,8 +290,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
 
         rigid = refit_from_estimate(rigid, oe_rigid.values, oe_rigid.cov, oe_rigid.measurements,
                                     consistent=request.consistent, information=oe_rigid.information)
-        output_error = {"rigid": {**oe_rigid.to_dict(), "std_ratio_to_least_squares": std_ratio(oe_rigid.std,
-                                                                                               rigid_ls.ls.std)}}
+        output_error = {"rigid": {**oe_rigid.to_dict(), "std_ratio_to_least_squares": ratio}}
         if compact_method == "output-error":
             oe_compact = identify_output_error(robot, logs, compact, form="compact",
                                                friction=request.friction_model, progress=oe_progress("compact"))

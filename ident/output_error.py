@@ -54,10 +54,11 @@ Coulomb friction enters in one of two ways (:func:`choose_friction`):
   (on the paper's arm, where reversals carry the Coulomb terms, their std grows 5x).
 
 ``"auto"`` (the default) takes the smooth model wherever RK4 can integrate it within
-:func:`auto_substeps`' limit, else the scheduled one.
+:func:`auto_substeps`' limit and no joint dwells near rest, else the scheduled one.
 
-Standard deviations come from the constrained Gauss-Newton covariance at the optimum: the parameter block of the inverse KKT matrix ``[[C'C, G'], [G, 0]]`` (``G`` the
-Jacobian of the shooting constraints), times the residual variance.
+Standard deviations come from the constrained Gauss-Newton covariance at the optimum: the
+parameter block of the inverse KKT matrix ``[[C'C, G'], [G, 0]]`` (``G`` the Jacobian of the
+shooting constraints), times the residual variance.
 """
 
 from __future__ import annotations
@@ -316,6 +317,7 @@ def choose_friction(model: _Model, Ts: float, friction: str = "auto", substeps: 
     """
     if friction not in ("auto",) + FRICTION_MODELS:
         raise ConfigError(f"unknown friction model {friction!r}; choose auto, {', '.join(FRICTION_MODELS)}")
+
     def smooth_steps() -> int:
         return auto_substeps(model.time_constants, Ts, friction_time_constants=model.friction_time_constants)
 
@@ -491,7 +493,8 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
         friction: how Coulomb friction enters the model (:func:`choose_friction`):
             ``"smooth"`` ``tanh(dq / eps)``; ``"scheduled"`` the sign of the measured
             velocity, constant over each sample, the intervals where it is not sure cut out
-            of the shooting chain; ``"auto"``: smooth where RK4 can integrate it.
+            of the shooting chain; ``"auto"``: smooth where RK4 can integrate it and no joint
+            dwells near rest.
         friction_smoothing: ``eps`` in ``tanh(dq / eps)``, rad/s.
         sign_margin: rad/s, the warm-start speed beyond which a scheduled sign is sure.
         max_iter, tol: IPOPT's (per batch).
