@@ -378,10 +378,14 @@ def _step_function(m: _Model, n: int, Ts: float, substeps: int, friction: str = 
 
 
 def _step_jacobian(step: ca.Function, n: int, npar: int) -> ca.Function:
-    """``(x, w, delta) -> (Phi, dPhi/dx, dPhi/ddelta)``, symbolic (SX) once per problem."""
+    """``(x, w, delta) -> (Phi, dPhi/dx, dPhi/ddelta)``, symbolic (SX) once per problem.
+
+    One Jacobian in ``(x, delta)`` together: CasADi then takes the ``2n`` reverse sweeps
+    once for both blocks (a third fewer instructions than two Jacobians, each with its own)."""
     x, u, d = ca.SX.sym("x", 2 * n), ca.SX.sym("w", 2 * n), ca.SX.sym("d", npar)
     z = step(x, u, d)
-    return ca.Function("Phi_jac", [x, u, d], [z, ca.densify(ca.jacobian(z, x)), ca.densify(ca.jacobian(z, d))])
+    J = ca.densify(ca.jacobian(z, ca.vertcat(x, d)))
+    return ca.Function("Phi_jac", [x, u, d], [z, J[:, :2 * n], J[:, 2 * n:]])
 
 
 #: samples a window needs to say anything (2: its free initial state fits any two angles)
@@ -547,6 +551,7 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     say = progress or (lambda stage, done, total: None)
     npar = model.start.size
     steps = {Ts: _step_function(model, n, Ts, substeps, friction, eps) for Ts in sorted(set(periods))}
+    jacobians = {Ts: _step_jacobian(step, n, npar) for Ts, step in steps.items()}
 
     d = np.zeros(npar)
     info = np.zeros((npar, npar))  # sum over batches of the output sensitivities' S'S
@@ -556,11 +561,12 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     violations = 0
     for k, group in enumerate(batches):
         say("batch", k, len(batches))
-        sol = _solve_batch(model, steps, group, logs, periods, init, signs, d, info, n, max_iter, tol, threads, jit)
+        sol = _solve_batch(model, steps, jacobians, group, logs, periods, init, signs, d, info, n, max_iter, tol,
+                           threads, jit)
         d = sol["delta"]
         statuses.append(sol["status"])
         iterations += sol["iterations"]
-        info = info + _information(steps, sol["windows"], logs, periods, signs, sol["X"], d, n, npar)
+        info = info + _information(jacobians, sol["windows"], logs, periods, signs, sol["X"], d, n, npar, threads)
         violations += _sign_violations(sol["windows"], signs, sol["X"], n)
         res = sol["residual"]
         sq_res += float(np.sum(res ** 2))
@@ -622,7 +628,8 @@ def _batches(windows: list[tuple[int, int, int]], periods: list[float],
     return [[windows[i] for i in c] for c in np.array_split(np.arange(len(windows)), count) if len(c)]
 
 
-def _solve_batch(model: _Model, steps: dict[float, ca.Function], windows: list[tuple[int, int, int]],
+def _solve_batch(model: _Model, steps: dict[float, ca.Function], jacobians: dict[float, ca.Function],
+                 windows: list[tuple[int, int, int]],
                  logs: Sequence[JointLog], periods: list[float], init: dict[int, np.ndarray],
                  signs: dict[int, np.ndarray], d_prior: np.ndarray,
                  info_prior: np.ndarray, n: int, max_iter: int, tol: float, threads: int,
@@ -653,7 +660,7 @@ def _solve_batch(model: _Model, steps: dict[float, ca.Function], windows: list[t
             col += L
         if not cur:
             continue
-        mapped = _step_jacobian(step, n, npar).map(len(cur), "thread", max(1, threads))
+        mapped = jacobians[Ts].map(len(cur), "thread", max(1, threads))
         Uc = ca.DM(np.hstack(U))
         Phi, Jx, Jd = mapped(X[:, cur], Uc, delta)
         g_parts.append(ca.vec(step.map(len(cur), "thread", max(1, threads))(X[:, cur], Uc, delta) - X[:, nxt]))
@@ -759,7 +766,7 @@ def _assemble_jacobian(parts, blocks, n, npar, n_g, nz) -> ca.MX:
 RESTART_GROWTH = 1e3
 
 
-def _information(steps, windows, logs, periods, signs, Xopt, d_opt, n, npar) -> np.ndarray:
+def _information(jacobians, windows, logs, periods, signs, Xopt, d_opt, n, npar, threads: int = 1) -> np.ndarray:
     """(npar, npar) Gauss-Newton information ``sum S'S`` of ``delta`` over ``windows``: output
     sensitivities to (delta, initial state) propagated through the step Jacobians at the
     optimum, the initial state eliminated (Schur complement, by QR), so the cost is linear
@@ -773,7 +780,6 @@ def _information(steps, windows, logs, periods, signs, Xopt, d_opt, n, npar) -> 
     paper's) never restarts, and gets the exact information of its windows."""
     info = np.zeros((npar, npar))
     col = 0
-    jac_fns = {Ts: _step_jacobian(step, n, npar) for Ts, step in steps.items()}
     m = 2 * n
 
     def eliminate(rows: list[np.ndarray]) -> np.ndarray:
@@ -784,7 +790,7 @@ def _information(steps, windows, logs, periods, signs, Xopt, d_opt, n, npar) -> 
     for a, s, L in windows:
         x = Xopt[:, col:col + L - 1]
         u = _interval_inputs(logs[a], signs[a], s, L)
-        _, Jx, Jd = jac_fns[periods[a]].map(L - 1)(x, u, d_opt)
+        _, Jx, Jd = jacobians[periods[a]].map(L - 1, "thread", max(1, threads))(x, u, d_opt)
         Jx = np.asarray(Jx).reshape(m, L - 1, m).transpose(1, 0, 2)
         Jd = np.asarray(Jd).reshape(m, L - 1, npar).transpose(1, 0, 2)
         S = np.hstack([np.eye(m), np.zeros((m, npar))])  # d x_k / d [x0, delta]
