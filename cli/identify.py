@@ -34,8 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--friction-model", default="auto", choices=("auto", "smooth", "scheduled"),
                    help="output error's Coulomb friction: smooth tanh(dq/eps) through reversals and stops, or "
                         "scheduled (the sign of the measured velocity, unsure intervals cut out: for light links "
-                        "with large friction, where the smooth model is too stiff for RK4). Default auto: smooth "
-                        "where RK4 can integrate it and no joint dwells near rest, else scheduled")
+                        "with large friction, where the smooth model is too stiff for the integrator). Default auto: "
+                        "smooth where the integrator can take it and no joint dwells near rest, else scheduled")
     p.add_argument("-o", "--output", required=True, help="model.json to write")
     p.add_argument("--urdf-out", default=None, help="also write the identified URDF (and its actuator file)")
     p.add_argument("--report", default=None, metavar="DIR", help="write plots and verdict.json into DIR")
@@ -122,7 +122,7 @@ def _summary(result, args) -> None:
           + (f"; compact form: {src['compact_method']}" if src["compact_method"] != src["method"] else ""))
     oe = src.get("output_error", {}).get("rigid")
     if oe:
-        print(f"  output error: {oe['friction']} Coulomb friction, {oe['substeps']} RK4 step(s) per sample"
+        print(f"  output error: {oe['friction']} Coulomb friction, {oe['substeps']} exponential RK4 step(s) per sample"
               + (f", {oe['cut_fraction']:.0%} of sample intervals cut (direction not sure)"
                  if oe["friction"] == "scheduled" else ""))
     print(f"  compact eq. 19 ({unit}): inertia {fmt(c.inertia)}  viscous {fmt(c.viscous)}  coulomb {fmt(c.coulomb)}")

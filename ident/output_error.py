@@ -10,8 +10,10 @@ measured angles::
     min_{p, x}  sum_k || q_k(x) - y_k ||^2
     s.t.        x_{k+1} = Phi(x_k, u_k, p)      (every sample of every window)
 
-with ``x = (q, dq)`` and ``Phi`` a fixed-step RK4 over one sample period (``substeps`` steps
-inside it) of (``sgn`` the Coulomb direction, below)
+with ``x = (q, dq)`` and ``Phi`` a fixed-step exponential RK4 over one sample period
+(``substeps`` steps inside it; :func:`_step_function`: the mean velocity feedback, viscous
+damping through the inverse inertia, is integrated exactly, so a heavily damped joint costs
+no extra steps) of (``sgn`` the Coulomb direction, below)
 
 * ``form="rigid"``: eq. 15, ``(Jo + M(q)) ddq + h + g + K dq + F sgn = D u`` with
   the rigid-body base parameters ``beta`` (:mod:`ident.base_parameters`) as unknowns, the
@@ -44,7 +46,7 @@ Coulomb friction enters in one of two ways (:func:`choose_friction`):
   for IPOPT, steep enough that its effect on the estimates is small (tested by changing
   ``eps``); it follows the friction through reversals and stops, where on the paper's arm
   most of the Coulomb information is. Near rest it acts with the time constant
-  ``eps inertia / F``, which explicit RK4 must stay stable on.
+  ``eps inertia / F``, which the explicit stages must stay stable on.
 * ``friction="scheduled"``: ``F s`` with ``s = +-1`` the sign of the warm-start velocity,
   constant over a sample where the speed is beyond ``sign_margin`` at both ends; the
   intervals where it is not sure (reversals, stops) are cut out of the shooting chain (the
@@ -53,7 +55,7 @@ Coulomb friction enters in one of two ways (:func:`choose_friction`):
   wrist, 0.1 ms near rest) costs nothing special; the cut intervals' information is lost
   (on the paper's arm, where reversals carry the Coulomb terms, their std grows 5x).
 
-``"auto"`` (the default) takes the smooth model wherever RK4 can integrate it within
+``"auto"`` (the default) takes the smooth model wherever the step can integrate it within
 :func:`auto_substeps`' limit and no joint dwells near rest, else the scheduled one.
 
 Standard deviations come from the constrained Gauss-Newton covariance at the optimum: the
@@ -66,7 +68,7 @@ from __future__ import annotations
 import itertools
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 import casadi as ca
@@ -106,7 +108,7 @@ class OutputErrorResult:
         ipopt: IPOPT status, iterations, success.
         windows: (log index, first sample, sample count) per window.
         friction_smoothing: the ``eps`` (rad/s) of ``tanh(dq / eps)``.
-        substeps: RK4 steps per sample period.
+        substeps: exponential RK4 steps per sample period.
         seconds: wall time of the fit.
         weak: parameters the data determine poorly (relative std > 0.5).
         measurements: angle samples fitted (samples times joints).
@@ -165,9 +167,10 @@ class _Model:
     lower: np.ndarray
     accel: Callable[[Any, Any, Any, Any, Any], Any]
     #: the parameters ``accel`` takes, from the fitted ones (once per step: in the stages
-    #: it would be repeated, derivatives included, 4 times per RK4 step and substep)
+    #: it would be repeated, derivatives included, 4 times per step and substep)
     expand: Callable[[Any], Any] = lambda p: p
-    #: (n,) s, ``inertia / viscous`` per joint at the start (inf without damping)
+    #: s, how fast the velocity settles beyond the linear part the integrator takes exactly
+    #: (:func:`velocity_feedback`; inf: nothing left, or not yet measured on the warm start)
     time_constants: np.ndarray = field(default_factory=lambda: np.array([np.inf]))
     #: (n,) s, ``eps inertia / coulomb``: how fast ``tanh(dq / eps)`` acts near rest
     friction_time_constants: np.ndarray = field(default_factory=lambda: np.array([np.inf]))
@@ -181,15 +184,14 @@ def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: flo
     K = np.asarray(base.K, float)
     theta0 = np.asarray(start.theta, float)
     beta_theta0 = K @ theta0
-    lift = np.linalg.pinv(K)
+    independent = np.asarray(base.independent, int)
     beta0 = np.asarray(start.beta, float).copy()
     names = tuple(base.names)
+    # no bounds: like least squares, output error gives the unconstrained estimate and its
+    # covariance, and the physically consistent stage after it keeps friction and armature
+    # >= 0 (refit_from_estimate). A bound where the truth is 0 (the stock UR5's friction)
+    # held IPOPT's barrier at a degenerate point: 12 iterations instead of 5, and a worse fit
     lower = np.full(beta0.size, -np.inf)
-    for k, name in enumerate(names):
-        # a base parameter that is one friction/armature coefficient alone is >= 0
-        if "+" not in name and name.split(".")[-1] in ("viscous", "coulomb", "armature"):
-            lower[k] = 0.0
-            beta0[k] = max(beta0[k], 1e-6)
     std = np.asarray(getattr(start.ls, "std", np.zeros_like(beta0)), float)
     scale = np.maximum(np.maximum(np.abs(beta0), 3 * std), 1e-3 * max(np.abs(beta0).max(), 1e-9))
     inertial, arma = layout.blocks["inertial"], layout.blocks["armature"]
@@ -198,7 +200,13 @@ def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: flo
     D = ca.DM(np.asarray(input_gain, float))
 
     def expand(beta):
-        return ca.DM(theta0) + ca.mtimes(ca.DM(lift), beta - ca.DM(beta_theta0))
+        # the dynamics depend on theta through K theta = beta alone, so any right inverse of
+        # K serves; moving only the independent columns (K = [I | B], permuted) is a sparse
+        # one, where the least-norm pinv(K) would cost a dense (p x r) product per step
+        # and per adjoint sweep of its Jacobian (a third of the UR5's instructions)
+        theta = ca.SX(ca.DM(theta0))
+        theta[independent.tolist()] = ca.DM(theta0[independent]) + beta - ca.DM(beta_theta0)
+        return theta
 
     def accel(q, dq, u, sgn, theta):
         tau = D * u - theta[visc] * dq - theta[coul] * sgn
@@ -210,8 +218,8 @@ def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: flo
 
     q_mid = np.zeros(n) if not np.all(np.isfinite(robot.lower_limits)) else 0.5 * (robot.lower_limits + robot.upper_limits)
     inertia = np.diag(robot_with(robot, layout, theta0).mass_matrix(q_mid))
-    return _Model(names, beta0, scale, lower, accel, expand, _time_constants(inertia, theta0[visc]),
-                  _time_constants(eps * inertia, theta0[coul]))
+    return _Model(names, beta0, scale, lower, accel, expand,
+                  friction_time_constants=_time_constants(eps * inertia, theta0[coul]))
 
 
 def _compact_model(model: CompactModel, eps: float) -> _Model:
@@ -235,7 +243,6 @@ def _compact_model(model: CompactModel, eps: float) -> _Model:
         return (u - B * dq - C * sgn - c) / A
 
     return _Model(tuple(names), start, scale, lower, accel,
-                  time_constants=_time_constants(start[0:3 * n:3], start[1:3 * n:3]),
                   friction_time_constants=_time_constants(eps * start[0:3 * n:3], start[2:3 * n:3]))
 
 
@@ -245,23 +252,26 @@ def _time_constants(inertia: np.ndarray, viscous: np.ndarray) -> np.ndarray:
 
 
 class StiffModelError(ConfigError):
-    """The model is too stiff for a fixed-step RK4 at this sample rate (output error)."""
+    """The model is too stiff for the fixed-step integrator at this sample rate (output error)."""
 
 
 def auto_substeps(time_constants: np.ndarray, Ts: float, max_substeps: int = 8,
                   friction_time_constants: np.ndarray | None = None) -> int:
-    """RK4 steps per sample, from the model's fastest time constants.
+    """Integrator steps per sample, from the model's fastest time constants.
 
-    * ``inertia / viscous`` is how fast a joint's velocity settles; RK4 follows such a decay
-      to 1e-4 per step at ``h = 0.4 tau`` (the paper's joint 3: 10 ms, so 4 steps per 16 ms
-      sample); an undamped arm needs only the motion's own time scale (1 step).
+    * ``time_constants``: how fast the velocity settles beyond the linear part the
+      exponential step takes exactly (:func:`velocity_feedback`); the explicit stages follow
+      such a decay to 1e-4 per step at ``h = 0.4 tau``. Plain RK4 would take the whole
+      ``inertia / viscous`` here (the paper's joint 3: 10 ms, 4 steps per 16 ms sample);
+      what the mean feedback leaves of it is 1.8 s (1 step). An undamped arm needs only the
+      motion's own time scale (1 step).
     * ``eps inertia / coulomb`` is the time constant of the smooth friction near rest; it
       acts only within ``|dq| < eps``, so it needs stability there, not accuracy:
       ``h <= 1.5 tau`` (RK4 is stable to 2.8).
 
     Raises:
         StiffModelError: more than ``max_substeps`` would be needed (a joint with large
-            Coulomb friction on a light link: the UR5's wrist at 16 ms needs ~150).
+            Coulomb friction on a light link: the UR5's wrist at 16 ms needs ~100).
     """
     def need(tau: np.ndarray | None, fraction: float) -> int:
         t = float(np.min(tau)) if tau is not None and len(tau) else np.inf
@@ -271,9 +281,10 @@ def auto_substeps(time_constants: np.ndarray, Ts: float, max_substeps: int = 8,
     friction = need(friction_time_constants, 1.5)
     n = max(viscous, friction, 1)
     if n > max_substeps:
-        which = "the smooth Coulomb friction near rest" if friction >= viscous else "the viscous damping"
+        which = ("the smooth Coulomb friction near rest" if friction >= viscous
+                 else "the viscous damping (what the mean velocity feedback leaves of it)")
         tau = np.min(friction_time_constants if friction >= viscous else time_constants)
-        raise StiffModelError(f"output error would need {n} RK4 steps per {1e3 * Ts:g} ms sample (at most "
+        raise StiffModelError(f"output error would need {n} integrator steps per {1e3 * Ts:g} ms sample (at most "
                               f"{max_substeps}): {which} has a {1e3 * tau:.3g} ms time constant; use least squares"
                               + (", friction='scheduled', a larger friction_smoothing" if friction >= viscous else "")
                               + " or a faster log")
@@ -292,16 +303,16 @@ SLOW_FRACTION_LIMIT = 0.15
 
 def choose_friction(model: _Model, Ts: float, friction: str = "auto", substeps: int | None = None,
                     slow_fraction: float = 0.0) -> tuple[str, int]:
-    """The friction model and RK4 steps per sample.
+    """The friction model and integrator steps per sample.
 
     ``"smooth"`` (``tanh(dq / eps)``) follows the friction through reversals and stops, but
-    near rest it is as fast as ``eps inertia / coulomb``, which RK4 must stay stable on: a
+    near rest it is as fast as ``eps inertia / coulomb``, which the step must stay stable on: a
     light link with large Coulomb friction (the UR5's wrist: 0.1 ms) would need a hundred
     steps per 16 ms sample. ``"scheduled"`` takes the Coulomb direction from the measured
     velocity where it is sure, constant over the sample, and cuts the uncertain intervals
     (reversals, stops) out of the shooting chain: exact sticking-free dynamics, no
     smoothing, only the viscous decay sets the steps; it loses those intervals' information.
-    ``"auto"``: smooth where RK4 can integrate it within :func:`auto_substeps`' limit and no
+    ``"auto"``: smooth where the step can integrate it within :func:`auto_substeps`' limit and no
     joint spends more than :data:`SLOW_FRACTION_LIMIT` of the log below ``sign_margin``
     (``slow_fraction``: the largest such share over the joints), else scheduled. Near rest
     ``tanh`` makes a stuck joint creep and a slow one feel less than its friction: on
@@ -345,13 +356,59 @@ def _sign_violations(windows, signs, X, n) -> int:
 
 
 # ------------------------------------------------------------------------------- NLP
+def velocity_feedback(model: _Model, states: np.ndarray) -> tuple[np.ndarray, float]:
+    """The linear part the integrator takes exactly, and how far the model strays from it.
+
+    Args:
+        model: the parametrised dynamics, at its start.
+        states: (K, 2n) warm-start states ``(q, dq)``, rad and rad/s.
+
+    Returns:
+        ``(A, tau)``: ``A`` (n, n) 1/s, the mean over ``states`` of ``d ddq / d dq`` with the
+        Coulomb direction held (the viscous damping through the inverse inertia, and the
+        Coriolis terms); ``tau`` s, ``1 / max_k ||d ddq / d dq (x_k) - A||_2``: the time
+        constant of what is left to the explicit stages (inf if nothing).
+    """
+    n = states.shape[1] // 2
+    q, dq, u, sgn = (ca.SX.sym(nm, n) for nm in ("q", "dq", "u", "s"))
+    p = model.expand(ca.DM(model.start))
+    jac = ca.Function("dacc_ddq", [q, dq], [ca.jacobian(model.accel(q, dq, u, sgn, p), dq)])
+    K = states.shape[0]
+    A = np.asarray(jac.map(K)(states[:, :n].T, states[:, n:].T)).reshape(n, K, n).transpose(1, 0, 2)
+    mean = A.mean(axis=0)
+    spread = float(np.max(np.linalg.norm(A - mean, ord=2, axis=(1, 2)))) if K else 0.0
+    return mean, (1.0 / spread if spread > 0 else np.inf)
+
+
+def _phi_functions(Z: np.ndarray) -> list[np.ndarray]:
+    """``[phi_0(Z) .. phi_3(Z)]``, ``phi_0 = exp``, ``phi_{k+1}(Z) = Z^-1 (phi_k(Z) - I / k!)``,
+    from one exponential of the augmented matrix (no inverse of ``Z``: it is singular here)."""
+    from scipy.linalg import expm
+
+    m = Z.shape[0]
+    big = np.zeros((4 * m, 4 * m))
+    big[:m, :m] = Z
+    for j in range(3):
+        big[j * m:(j + 1) * m, (j + 1) * m:(j + 2) * m] = np.eye(m)
+    E = expm(big)
+    return [E[:m, j * m:(j + 1) * m] for j in range(4)]
+
+
 def _step_function(m: _Model, n: int, Ts: float, substeps: int, friction: str = "smooth",
-                   eps: float = 0.01) -> ca.Function:
-    """``Phi(x, w, delta)``: one sample period of RK4 under a held input; ``p = p0 + s delta``.
+                   eps: float = 0.01, feedback: np.ndarray | None = None) -> ca.Function:
+    """``Phi(x, w, delta)``: one sample period under a held input; ``p = p0 + s delta``.
 
     ``w = (u, s)``, (2n,): the input and the scheduled Coulomb direction ``s`` (``friction=
     "scheduled"``: ``+-1``, constant over the sample); ``friction="smooth"`` ignores ``s`` and
-    uses ``tanh(dq / eps)`` at every RK4 stage."""
+    uses ``tanh(dq / eps)`` at every stage.
+
+    The integrator is ``substeps`` steps of exponential RK4 (ETDRK4, Cox & Matthews 2002)
+    with the linear part ``L = [[0, I], [0, feedback]]`` (:func:`velocity_feedback`) taken
+    exactly through the ``phi`` functions and the rest, ``ddq - feedback dq``, by the RK
+    stages: the viscous decay, which would hold explicit RK4 to a step of ``0.4 inertia /
+    viscous`` (the paper's joint 3: 4 steps per 16 ms sample), costs nothing, and a single
+    step is seven times more accurate than those four (tested). It is of fourth order like
+    RK4, and with ``feedback = None`` differs from it only in taking ``q' = dq`` exactly."""
     if friction not in FRICTION_MODELS:
         raise ConfigError(f"unknown friction model {friction!r}; choose one of {', '.join(FRICTION_MODELS)}")
     x = ca.SX.sym("x", 2 * n)
@@ -363,18 +420,29 @@ def _step_function(m: _Model, n: int, Ts: float, substeps: int, friction: str = 
     sgn = ca.tanh(dq_sym / eps) if friction == "smooth" else u[n:]
     acc = ca.Function("acc", [q_sym, dq_sym, u, p_sym], [m.accel(q_sym, dq_sym, u[:n], sgn, p_sym)])
     h = Ts / substeps
+    A = np.zeros((n, n)) if feedback is None else np.asarray(feedback, float)
+    L = np.block([[np.zeros((n, n)), np.eye(n)], [np.zeros((n, n)), A]])
+    half0, half1 = _phi_functions(0.5 * h * L)[:2]
+    P0, P1, P2, P3 = _phi_functions(h * L)
+    # the nonlinear part has no angle rows (q' = dq is in L): only the phi's velocity columns act
+    half1, W1, W2, W3 = (ca.DM(M[:, n:]) for M in (half1, P1 - 3 * P2 + 4 * P3, 2 * P2 - 4 * P3, 4 * P3 - P2))
+    half0, P0, A = ca.DM(half0), ca.DM(P0), ca.DM(A)
 
-    def f(z):
-        return ca.vertcat(z[n:], acc(z[:n], z[n:], u, p))
+    def nonlinear(z):
+        return acc(z[:n], z[n:], u, p) - ca.mtimes(A, z[n:])
 
     z = x
     for _ in range(substeps):
-        k1 = f(z)
-        k2 = f(z + 0.5 * h * k1)
-        k3 = f(z + 0.5 * h * k2)
-        k4 = f(z + h * k3)
-        z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("Phi", [x, u, delta], [z])
+        Nz = nonlinear(z)
+        a = ca.mtimes(half0, z) + 0.5 * h * ca.mtimes(half1, Nz)
+        Na = nonlinear(a)
+        b = ca.mtimes(half0, z) + 0.5 * h * ca.mtimes(half1, Na)
+        Nb = nonlinear(b)
+        c = ca.mtimes(half0, a) + 0.5 * h * ca.mtimes(half1, 2 * Nb - Nz)
+        Nc = nonlinear(c)
+        z = ca.mtimes(P0, z) + h * (ca.mtimes(W1, Nz) + ca.mtimes(W2, Na + Nb) + ca.mtimes(W3, Nc))
+    # common subexpressions merged before the Jacobian is taken of it: 8 % fewer instructions there
+    return ca.Function("Phi", [x, u, delta], [z], {"cse": True})
 
 
 def _step_jacobian(step: ca.Function, n: int, npar: int) -> ca.Function:
@@ -493,11 +561,11 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
             NLP carrying what the earlier ones found as a Gaussian prior (their estimate and
             Gauss-Newton information), so memory is bounded by one batch whatever the
             length; None: one NLP for everything.
-        substeps: RK4 steps per sample period; None: :func:`auto_substeps`.
+        substeps: exponential RK4 steps per sample period; None: :func:`auto_substeps`.
         friction: how Coulomb friction enters the model (:func:`choose_friction`):
             ``"smooth"`` ``tanh(dq / eps)``; ``"scheduled"`` the sign of the measured
             velocity, constant over each sample, the intervals where it is not sure cut out
-            of the shooting chain; ``"auto"``: smooth where RK4 can integrate it and no joint
+            of the shooting chain; ``"auto"``: smooth where the step can integrate it and no joint
             dwells near rest.
         friction_smoothing: ``eps`` in ``tanh(dq / eps)``, rad/s.
         sign_margin: rad/s, the warm-start speed beyond which a scheduled sign is sure.
@@ -532,6 +600,8 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
         raise ConfigError(f"unknown form {form!r}; choose 'rigid' or 'compact'")
     periods = _check_logs(logs, n, model.start.size)
     init = {a: _initial_states(log, periods[a]) for a, log in enumerate(logs)}
+    feedback, settle = velocity_feedback(model, np.vstack(list(init.values())))
+    model = replace(model, time_constants=np.array([settle]))
     speeds = np.abs(np.vstack([x[:, n:] for x in init.values()]))
     slow_fraction = float(np.max(np.mean(speeds < sign_margin, axis=0)))
     friction, substeps = choose_friction(model, min(periods), friction, substeps, slow_fraction)
@@ -550,7 +620,7 @@ def identify_output_error(robot: RobotModel, logs: Sequence[JointLog], start: An
     batches = _batches(windows, periods, batch)
     say = progress or (lambda stage, done, total: None)
     npar = model.start.size
-    steps = {Ts: _step_function(model, n, Ts, substeps, friction, eps) for Ts in sorted(set(periods))}
+    steps = {Ts: _step_function(model, n, Ts, substeps, friction, eps, feedback) for Ts in sorted(set(periods))}
     jacobians = {Ts: _step_jacobian(step, n, npar) for Ts, step in steps.items()}
 
     d = np.zeros(npar)
@@ -680,8 +750,15 @@ def _solve_batch(model: _Model, steps: dict[float, ca.Function], jacobians: dict
     lbx = np.concatenate([lb_delta, np.full(2 * n * Ntot, -np.inf)])
     d0 = np.maximum(d_prior, lb_delta)
     z0 = np.concatenate([d0, X0.T.ravel()])
+    # Gauss-Newton converges linearly on a noisy log (the constraints' curvature times the
+    # noise is left out of the Hessian below), and the last few of IPOPT's iterations to
+    # ``tol`` move nothing a statistician would see: stop once the shooting defects are
+    # below 1e-6 (a thousandth of a potentiometer count) and two steps in a row changed the objective by less than 1 % of one angle residual's
+    # variance (a change of at most 0.1 std along any direction; against a full convergence
+    # the estimates moved by under 0.001 std, for 1-2 of 6-7 iterations fewer on 60 s logs)
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-            "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 5,
+            "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-2, "ipopt.acceptable_iter": 2,
+            "ipopt.acceptable_constr_viol_tol": 1e-6, "ipopt.acceptable_obj_change_tol": 0.01 / (n * Ntot),
             "ipopt.mu_strategy": "adaptive"}
     # Gauss-Newton Hessian: the objective's own (constant: the angles, and the prior)
     # without the constraints' curvature -- exact at a zero-residual optimum, and no second

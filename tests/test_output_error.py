@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -17,8 +18,6 @@ from ident.conditioning import condition
 from ident.output_error import ExcitationWarning, StiffModelError, identify_output_error
 from ident.rigid_fit import fit_rigid
 from sim.simulate import SimulateRequest, simulate
-
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -190,6 +189,65 @@ def test_rk4_substeps_follow_the_fastest_time_constant():
         auto_substeps(np.array([0.01]), 0.016, friction_time_constants=np.array([6.7e-5]))
     with pytest.raises(StiffModelError, match="viscous"):
         auto_substeps(np.array([1e-5]), 0.016)
+
+
+def test_exponential_step_takes_the_damping_exactly(arm, noisy):
+    """The step is fourth order; with the mean velocity feedback of the paper's arm (joint 3
+    damped at 10 ms) one step per 16 ms sample is more accurate than the four classical RK4
+    would need, against a fine reference on the warm-start states of a log."""
+    import casadi as ca
+
+    from ident.output_error import (
+        _initial_states,
+        _interval_inputs,
+        _rigid_model,
+        _step_function,
+        auto_substeps,
+        coulomb_schedule,
+        velocity_feedback,
+    )
+
+    log, fit, _, _ = noisy
+    n, Ts = arm.n, 0.016
+    model = _rigid_model(arm, fit, arm.actuators.input_gain, 0.01)
+    states = _initial_states(log, Ts)
+    signs = coulomb_schedule(states, 0.05)
+    keep = np.all(signs != 0, axis=1)   # the damping alone: no friction reversal inside a sample
+    X = states[:-1][keep].T
+    W = _interval_inputs(log, signs, 0, log.n_samples)[:, keep]
+    zero = np.zeros(model.start.size)
+
+    def run(substeps, feedback=None):
+        step = _step_function(model, n, Ts, substeps, "scheduled", feedback=feedback)
+        return np.asarray(step.map(X.shape[1])(X, W, zero))
+
+    q, dq, w = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("w", 2 * n)
+    acc = ca.Function("acc", [q, dq, w], [model.accel(q, dq, w[:n], w[n:], model.expand(ca.DM(model.start)))])
+
+    def f(z):
+        return np.vstack([z[n:], np.asarray(acc.map(X.shape[1])(z[:n], z[n:], W))])
+
+    def rk4(substeps):
+        z, h = X.copy(), Ts / substeps
+        for _ in range(substeps):
+            k1 = f(z)
+            k2 = f(z + h / 2 * k1)
+            k3 = f(z + h / 2 * k2)
+            k4 = f(z + h * k3)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return z
+
+    reference = run(64)
+    np.testing.assert_allclose(rk4(64), reference, rtol=0, atol=1e-12)
+
+    def err(Z):  # rad, rms over the angles
+        return np.sqrt(np.mean((Z - reference)[:n] ** 2))
+
+    assert 12 < err(run(4)) / err(run(8)) < 24   # fourth order: 16
+    feedback, settle = velocity_feedback(model, states)
+    assert feedback[2, 2] < -50 and auto_substeps(np.array([settle]), Ts) == 1  # -viscous / inertia: 1 / 10 ms
+    one = err(run(1, feedback))
+    assert one < 0.5 * err(rk4(4)) and one < 1e-8, (one, err(rk4(4)))  # measured 1e-9 and 7e-9
 
 
 def test_scheduled_friction_is_exact_on_a_clean_log(arm):

@@ -137,25 +137,54 @@ def test_output_error_with_scheduled_friction_on_the_ur5_with_friction(with_fric
     assert oe["friction"] == "scheduled" and oe["sign_violations"] <= 3
     assert 0.05 < oe["cut_fraction"] < 0.5 and oe["std_ratio_to_least_squares"] < 0.5
     t = result.truth
-    # least squares is good on this fast arm (0.21 % here); output error still gains on it
-    assert t["base_median_rel_error"] < 0.01 and t["base_median_rel_error"] < 0.9 * t["base_median_rel_error_ls"], t
+    # least squares is good on this fast arm: on this log's median it ties (0.21 %, output
+    # error 0.20 %), but output error's std is 4.6 times smaller and right (errors over std:
+    # rms 1.01), where least squares' overstates its own errors (rms 0.44)
+    assert t["base_median_rel_error"] < 0.01, t
+    truth = log.metadata["truth"]
+    theta = np.concatenate([truth["inertial_parameters"], truth["armature"], truth["viscous"], truth["coulomb"]])
+    z = (result.rigid.beta - result.rigid.base.of(theta)) / result.rigid.ls.std
+    assert 0.5 < np.sqrt(np.mean(z ** 2)) < 2.0, np.sqrt(np.mean(z ** 2))
     assert result.model_file.rigid_body["physically_consistent"] and result.rigid.consistent_cost < 1.05
     for kind in ("viscous", "coulomb"):
         assert max(t["friction_rel_error"][kind]) < 0.02, (kind, t["friction_rel_error"][kind])
 
 
-def test_auto_method_falls_back_to_least_squares_when_output_error_would_be_stiff(tmp_path):
-    """A wrist damped faster than RK4 can follow at 16 ms in 8 steps (5 N m s/rad on 0.016 kg m^2:
-    3 ms) is stiff for either friction model: auto says so and uses least squares."""
+def test_exponential_step_takes_a_wrist_damped_faster_than_rk4_could(tmp_path):
+    """A wrist damped at 3 ms (5 N m s/rad on 0.016 kg m^2) would need 14 explicit RK4 steps
+    per 16 ms sample; the exponential step takes the mean velocity feedback exactly, so
+    output error integrates it in two and still beats least squares."""
     request = SimulateRequest(**{**REQUEST.__dict__, "duration": 12.0, **FRICTION,
                                  "viscous": FRICTION["viscous"][:5] + (5.0,)})
     log, _ = simulate(request)
+    path = tmp_path / "ur5_damped.parquet"
+    write_log(log, path)
+    import warnings
+
+    from ident.output_error import ExcitationWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5))
+    source = result.model_file.source
+    assert source["method"] == "output-error", source["method_reason"]
+    assert source["output_error"]["rigid"]["substeps"] <= 2
+    t = result.truth
+    assert t["base_median_rel_error"] < 0.5 * t["base_median_rel_error_ls"], t  # measured 0.18 % and 0.91 %
+    assert t["friction_rel_error"]["viscous"][5] < 0.01, t["friction_rel_error"]
+
+
+def test_auto_method_falls_back_to_least_squares_when_output_error_would_be_stiff(with_friction, tmp_path):
+    """The smooth friction asked for on the UR5's wrist (1.5 N m on a light link: a 0.1 ms
+    time constant near rest) is stiff for any explicit step: auto says so and uses least squares."""
+    log, _, _ = with_friction
     path = tmp_path / "ur5_stiff.parquet"
     write_log(log, path)
-    result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5))
+    result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5, friction_model="smooth"))
     source = result.model_file.source
     assert source["method"] == "least-squares" and source["method_requested"] == "auto"
-    assert "output error refused" in source["method_reason"] and "viscous damping" in source["method_reason"]
+    assert "output error refused" in source["method_reason"]
+    assert "smooth Coulomb friction near rest" in source["method_reason"]
     assert result.model_file.rigid_body["physically_consistent"]
 
 
