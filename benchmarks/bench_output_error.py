@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -62,15 +61,22 @@ def _fit(robot, log, batch, friction="auto"):
         return fit, identify_output_error(robot, [log], fit, batch=batch, friction=friction)
 
 
+def _peak_rss_kb() -> int:
+    """kB, this process image's peak resident set (``VmHWM``: unlike ``ru_maxrss``, which
+    Linux carries over ``exec`` from the parent, it starts afresh in the child)."""
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+
+
 def memory_child(path: str, batch: float) -> None:
     from ident.log_files import read_log
 
     robot = load_robot(ROOT / "urdf" / "dd_arm.urdf")
     log = read_log(path, robot.joint_names)
     duration = log.t[-1] - log.t[0]
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = _peak_rss_kb()
     _, oe = _fit(robot, log, batch)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    peak = _peak_rss_kb()
     print(f"  {duration:6.0f} s log ({log.n_samples} samples), {oe.ipopt['batches']} batch(es): "
           f"{oe.seconds:6.1f} s wall, peak RSS {peak / 1e3:6.0f} MB (before the fit {before / 1e3:4.0f} MB)")
 
@@ -101,7 +107,7 @@ def ur5_section(seeds: list[int]) -> None:
             ci = [fit.base.names.index(f"{j}.coulomb") for j in ur5.joint_names]
             coul = np.abs(oe.values[ci] - bt[ci]) / np.where(bt[ci] > 0, bt[ci], np.nan)
             coul_ls = np.abs(fit.beta[ci] - bt[ci]) / np.where(bt[ci] > 0, bt[ci], np.nan)
-            line += (f", output error {med(oe.values):6.2%} ({oe.seconds:.0f} s, {oe.substeps} RK4 step(s) per "
+            line += (f", output error {med(oe.values):6.2%} ({oe.seconds:.0f} s, {oe.substeps} exponential RK4 step(s) per "
                      f"sample, {oe.friction} friction")
             line += (f": {oe.cut_fraction:.0%} of intervals cut, {oe.sign_violations} sign violation(s))"
                      if oe.friction == "scheduled" else ")")
@@ -124,6 +130,8 @@ def main() -> None:
     parser.add_argument("--clean", action="store_true", help="noise-free angles (model error only)")
     parser.add_argument("--random-trajectory", action="store_true",
                         help="the paper's arm on simulate's random trajectory instead of the designed one")
+    parser.add_argument("--trajectory", default=TRAJ,
+                        help="the paper's arm's trajectory file (pipeline.py excite); default the bundled design")
     parser.add_argument("--friction", nargs="+", default=["auto"], choices=["auto", "smooth", "scheduled"],
                         help="output error's friction model(s) on the paper's arm")
     parser.add_argument("--memory-child", default=None, help=argparse.SUPPRESS)
@@ -137,9 +145,10 @@ def main() -> None:
     z_scores = {name: [] for name in oe_names.values()}
     print(f"paper's arm, {args.duration:g} s at 16 ms, " + ("no noise" if args.clean else "potentiometer noise")
           + ", no velocity, closed loop, "
-          + ("simulate's random trajectory" if args.random_trajectory else "the designed excitation"))
+          + ("simulate's random trajectory" if args.random_trajectory else
+             "the designed excitation" if args.trajectory == TRAJ else args.trajectory))
     for seed in args.seeds:
-        log = _log(args.duration, seed, None if args.random_trajectory else TRAJ, noise=not args.clean)
+        log = _log(args.duration, seed, None if args.random_trajectory else args.trajectory, noise=not args.clean)
         t0 = time.perf_counter()
         fit = fit_rigid(robot, [condition(log)], robot.actuators.input_gain, consistent=False)
         t_ls = time.perf_counter() - t0

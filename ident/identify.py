@@ -274,7 +274,11 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
             method, method_reason = "least-squares", f"output error refused: {exc}"
         else:
             ratio = std_ratio(oe_rigid.std, rigid_ls.ls.std)
-            if request.method == "auto" and oe_rigid.friction == "scheduled" and ratio >= 1.0:
+            if request.method == "auto" and not oe_rigid.ipopt["success"]:
+                method, method_reason = "least-squares", (
+                    f"output error did not converge (IPOPT: {oe_rigid.ipopt['status']} after "
+                    f"{oe_rigid.ipopt['iterations']} iterations)")
+            elif request.method == "auto" and oe_rigid.friction == "scheduled" and ratio >= 1.0:
                 # the scheduled friction cuts the reversals out; where they carry the
                 # Coulomb terms (the paper's arm) that can lose more than it gains (the
                 # smooth one is the benchmarked case, kept: on a noise-free log the two std

@@ -245,6 +245,25 @@ def test_auto_keeps_least_squares_when_output_error_would_determine_less(tmp_pat
     assert result.model_file.rigid_body["physically_consistent"] and result.rigid.consistent_cost < 1.05
 
 
+def test_auto_keeps_least_squares_when_output_error_does_not_converge(tmp_path, monkeypatch):
+    """An output-error fit IPOPT did not finish (here: one iteration allowed) is not kept."""
+    import ident.output_error as output_error
+
+    real = output_error.identify_output_error
+    monkeypatch.setattr(output_error, "identify_output_error", lambda *a, **k: real(*a, **{**k, "max_iter": 1}))
+    log, _ = simulate(SimulateRequest(duration=20.0, rate=62.5, noise=True, velocity=False, seed=5,
+                                      trajectory=EXCITATION))
+    path = tmp_path / "log.parquet"
+    write_log(log, path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF))
+    source = result.model_file.source
+    assert source["method"] == "least-squares" and source["method_requested"] == "auto"
+    assert "did not converge" in source["method_reason"] and "Maximum_Iterations_Exceeded" in source["method_reason"]
+    assert result.model_file.rigid_body["physically_consistent"]
+
+
 def test_explicit_output_error_refines_both_forms(tmp_path):
     log, _ = simulate(SimulateRequest(duration=20.0, rate=62.5, noise=True, velocity=False, seed=5,
                                       trajectory=EXCITATION))
