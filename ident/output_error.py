@@ -191,6 +191,8 @@ def _rigid_model(robot: RobotModel, start: Any, input_gain: np.ndarray, eps: flo
     # covariance, and the physically consistent stage after it keeps friction and armature
     # >= 0 (refit_from_estimate). A bound where the truth is 0 (the stock UR5's friction)
     # held IPOPT's barrier at a degenerate point: 12 iterations instead of 5, and a worse fit
+    # (median base 0.007 against 0.002 %). Where it helped (the UR5's zero armature, 30 s
+    # with friction: 0.16 against 0.20 %), the consistent stage gives 0.16 % either way
     lower = np.full(beta0.size, -np.inf)
     std = np.asarray(getattr(start.ls, "std", np.zeros_like(beta0)), float)
     scale = np.maximum(np.maximum(np.abs(beta0), 3 * std), 1e-3 * max(np.abs(beta0).max(), 1e-9))
