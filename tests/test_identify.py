@@ -247,7 +247,7 @@ def test_auto_keeps_least_squares_when_output_error_would_determine_less(tmp_pat
 
 def test_auto_keeps_least_squares_when_output_error_does_not_converge(tmp_path, monkeypatch):
     """An output-error fit IPOPT did not finish (here: one iteration allowed) is not kept."""
-    import ident.output_error as output_error
+    from ident import output_error
 
     real = output_error.identify_output_error
     monkeypatch.setattr(output_error, "identify_output_error", lambda *a, **k: real(*a, **{**k, "max_iter": 1}))
