@@ -147,7 +147,7 @@ class SymbolicArm:
         return spd_solve(M, tau - b)
 
 
-def spd_solve(M, b):
+def spd_solve(M: ca.SX, b: ca.SX) -> ca.SX:
     """``M^-1 b`` for a symmetric positive definite ``M`` (n, n) by LDL' without pivoting,
     from ``M``'s lower triangle alone: the UR5's forward dynamics take 30 % fewer
     instructions than with ``ca.solve`` (the upper triangle's RNEA terms drop out too)."""
