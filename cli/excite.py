@@ -29,6 +29,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="dopt: -log det of the information matrix (default); cond: its condition number")
     p.add_argument("--seed", type=int, default=0, help="seed of the first random start (default 0)")
     p.add_argument("--starts", type=int, default=4, help="random starts; the best is kept (default 4)")
+    p.add_argument("--select-by", choices=("criterion", "output-error"), default="criterion",
+                   help="which start is kept: the best criterion (default), or output-error: each start "
+                        "simulated as a 60 s log at 16 ms with potentiometer noise on the URDF's own model and "
+                        "fitted by output error, the one with the smallest worst Coulomb std kept (about 10 s "
+                        "per start on the paper's arm)")
     p.add_argument("--position-margin", type=float, default=0.05, help="rad kept from every joint limit (default 0.05)")
     p.add_argument("--velocity-fraction", type=float, default=0.9,
                    help="peak velocity as a fraction of the URDF's limit (default 0.9)")
@@ -48,20 +53,42 @@ def run(args: argparse.Namespace) -> int:
 
     check_writable(args.output, args.force)   # fail before the optimisation, not after
     robot = load_robot(args.urdf or str(DEFAULT_URDF))
-    traj, report = design_excitation(
-        robot, args.harmonics, args.period, args.criterion, free_centre=not args.fixed_centre,
-        position_margin=args.position_margin, velocity_fraction=args.velocity_fraction,
-        input_fraction=args.input_fraction, acceleration_limit=args.acceleration_limit,
-        starts=args.starts, seed=args.seed)
+    def design(starts: int, seed: int):
+        return design_excitation(
+            robot, args.harmonics, args.period, args.criterion, free_centre=not args.fixed_centre,
+            position_margin=args.position_margin, velocity_fraction=args.velocity_fraction,
+            input_fraction=args.input_fraction, acceleration_limit=args.acceleration_limit,
+            starts=starts, seed=seed)
+
+    selection = None
+    if args.select_by == "output-error":
+        from ident.excitation_selection import select_for_output_error
+
+        designs = [design(1, args.seed + s) for s in range(args.starts)]
+        best, scores = select_for_output_error(
+            args.urdf or str(DEFAULT_URDF), [t for t, _ in designs],
+            progress=lambda done, total: print(f"  output error scored {done}/{total} starts", flush=True))
+        for s, score in enumerate(scores):
+            print(f"  start {args.seed + s}: worst Coulomb std {score.value:.2%}, median base std "
+                  f"{score.base_median_std:.2%}" + ("  <- kept" if s == best else ""))
+        traj, report = designs[best]
+        selection = {"by": "output-error", "kept_seed": args.seed + best,
+                     "scores": {str(args.seed + s): sc.to_dict() for s, sc in enumerate(scores)}}
+    else:
+        traj, report = design(args.starts, args.seed)
     doc = traj.to_dict()
     doc["design"] = report.to_dict()   # extra key: FourierTrajectory.from_dict reads only its own
+    if selection is not None:
+        doc["design"]["selection"] = selection
     path = write_text_atomic(args.output, json.dumps(doc, indent=1) + "\n", overwrite=args.force)
 
     label = "log cond" if report.criterion == "cond" else "-log det(W'W/N)"
     span = report.position_range[:, 1] - report.position_range[:, 0]
     room = np.minimum(report.position_range[:, 0] - report.lower, report.upper - report.position_range[:, 1])
-    print(f"wrote {path}: {robot.n} joints, {args.harmonics} harmonics, period {args.period:g} s "
-          f"({report.seconds:.1f} s, {len(report.starts)} starts)")
+    how = (f"start {selection['kept_seed']} of seeds {args.seed}-{args.seed + args.starts - 1}, kept by output error"
+           if selection is not None
+           else f"{report.seconds:.1f} s, {len(report.starts)} starts")
+    print(f"wrote {path}: {robot.n} joints, {args.harmonics} harmonics, period {args.period:g} s ({how})")
     print(f"  criterion {report.criterion}: {label} = {report.value:.4g}")
     print(f"  condition number : {report.condition:.4g} scaled, {report.raw_condition:.4g} raw "
           f"(random start: {report.start_condition:.4g})")

@@ -112,7 +112,7 @@ class IdentificationResult:
     truth: dict[str, Any] | None
 
 
-def _input_gain(robot: RobotModel, log: JointLog, source: str) -> np.ndarray:
+def log_input_gain(robot: RobotModel, log: JointLog, source: str) -> np.ndarray:
     """``D`` that turns this log's input into torque."""
     kind = log.input_kind
     if kind == "torque":
@@ -220,7 +220,7 @@ def identify(request: IdentifyRequest, progress: Callable[[str, int, int], None]
     kinds = {log.input_kind for log in logs}
     if len(kinds) > 1:
         raise ConfigError(f"the logs mix input kinds {sorted(kinds)}; identify torque and voltage logs separately")
-    gains = [_input_gain(robot, log, p) for log, p in zip(logs, request.logs)]
+    gains = [log_input_gain(robot, log, p) for log, p in zip(logs, request.logs)]
     # a long log is conditioned piece by piece as the fits read it: no copies of it in memory
     train = [condition_long(log, request.conditioning, p) for log, p in zip(logs, request.logs)]
     check_log = _load(request.validate, robot, request.input_kind) if request.validate else None
