@@ -53,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_writable(args.output, args.force)   # fail before the optimisation, not after
     robot = load_robot(args.urdf or str(DEFAULT_URDF))
+
     def design(starts: int, seed: int):
         return design_excitation(
             robot, args.harmonics, args.period, args.criterion, free_centre=not args.fixed_centre,
@@ -69,8 +70,10 @@ def run(args: argparse.Namespace) -> int:
             args.urdf or str(DEFAULT_URDF), [t for t, _ in designs],
             progress=lambda done, total: print(f"  output error scored {done}/{total} starts", flush=True))
         for s, score in enumerate(scores):
-            print(f"  start {args.seed + s}: worst Coulomb std {score.value:.2%}, median base std "
-                  f"{score.base_median_std:.2%}" + ("  <- kept" if s == best else ""))
+            worst = np.nanmax(score.coulomb_std) if np.any(np.isfinite(score.coulomb_std)) else None
+            print(f"  start {args.seed + s}: worst Coulomb std " + ("none (no Coulomb friction)" if worst is None
+                                                                     else f"{worst:.2%}")
+                  + f", median base std {score.base_median_std:.2%}" + ("  <- kept" if s == best else ""))
         traj, report = designs[best]
         selection = {"by": "output-error", "kept_seed": args.seed + best,
                      "scores": {str(args.seed + s): sc.to_dict() for s, sc in enumerate(scores)}}
