@@ -65,7 +65,7 @@ def output_error_score(urdf: str, trajectory: FourierTrajectory, *, duration: fl
         duration: s of log; rate: Hz (default the paper's 16 ms); seed: the noise's.
     """
     from ident.conditioning import condition
-    from ident.identify import log_input_gain
+    from ident.identify import log_input_gain, true_parameters
     from ident.output_error import ExcitationWarning, identify_output_error
     from ident.rigid_fit import fit_rigid
     from robot.model import load_robot
@@ -82,9 +82,8 @@ def output_error_score(urdf: str, trajectory: FourierTrajectory, *, duration: fl
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ExcitationWarning)
         oe = identify_output_error(robot, [log], fit, input_gain=gain)
-    model = log.metadata["truth"]   # the plant's parameters: the URDF's own
-    theta = np.concatenate([model["inertial_parameters"], model["armature"], model["viscous"], model["coulomb"]])
-    beta = fit.base.of(theta)
+    # the plant's parameters: the URDF's own
+    beta = fit.base.of(true_parameters(fit.layout, log.metadata["truth"], robot.n))
     significant = np.abs(beta) > NEGLIGIBLE
     rel = np.where(significant, oe.std / np.where(significant, np.abs(beta), 1.0), np.nan)
     coulomb = np.array([rel[fit.base.names.index(f"{j}.coulomb")] if f"{j}.coulomb" in fit.base.names else np.nan

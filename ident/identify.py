@@ -22,7 +22,7 @@ from ident.conditioning import ChunkedEquations, Conditioning, Equations, condit
 from ident.log import JointLog
 from ident.log_files import read_log
 from ident.model_file import ModelFile
-from ident.regressor import regressor
+from ident.regressor import RegressorLayout, regressor
 from ident.rigid_fit import RigidFit, fit_rigid, robot_with
 from ident.validation import Validation, validate
 from robot.model import RobotModel, load_robot
@@ -148,6 +148,15 @@ def inertia_rel_std(fit: RigidFit, robot: RobotModel, samples: int = 20, seed: i
     return float(np.median(rel))
 
 
+def true_parameters(layout: RegressorLayout, truth: dict[str, Any], n: int) -> np.ndarray:
+    """(p,) a simulator's true parameters (the log's ``metadata["truth"]``) in ``layout``'s
+    order: inertial, then the armature, viscous and Coulomb blocks it has, and a zero offset."""
+    return np.concatenate([np.asarray(truth["inertial_parameters"], float)]
+                          + [np.asarray(truth[k], float) for k in ("armature", "viscous", "coulomb")
+                             if k in layout.blocks]
+                          + ([np.zeros(n)] if "offset" in layout.blocks else []))
+
+
 def truth_comparison(fit: RigidFit, robot: RobotModel, identified: RobotModel, truth: dict[str, Any],
                      samples: int = 50, seed: int = 1, start: RigidFit | None = None) -> dict[str, Any]:
     """Errors against a simulator's true parameters (the log's ``metadata["truth"]``).
@@ -163,9 +172,7 @@ def truth_comparison(fit: RigidFit, robot: RobotModel, identified: RobotModel, t
     for j in range(1, true_robot.model.njoints):
         true_robot.model.inertias[j] = pin.Inertia.FromDynamicParameters(params[10 * (j - 1):10 * j])
     layout = fit.layout
-    theta_true = np.concatenate([params] + [np.asarray(truth[k], float) for k in ("armature", "viscous", "coulomb")
-                                            if k in layout.blocks] +
-                                ([np.zeros(robot.n)] if "offset" in layout.blocks else []))
+    theta_true = true_parameters(layout, truth, robot.n)
     beta_true = fit.base.of(theta_true)
     significant = np.abs(beta_true) > 1e-4
 

@@ -227,17 +227,22 @@ def test_auto_method_picks_output_error_for_slow_angle_only_logs(tmp_path):
     assert np.all(rmse_id <= 1.05 * rmse_true), rmse_id / rmse_true
 
 
+def _identify_log(log, tmp_path, ignore: type[Warning] = Warning, **request):
+    """``identify`` on ``log`` written to ``tmp_path``, warnings of class ``ignore`` silenced."""
+    path = tmp_path / "log.parquet"
+    write_log(log, path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ignore)
+        return identify(IdentifyRequest(logs=(str(path),), urdf=URDF, **request))
+
+
 def test_auto_keeps_least_squares_when_output_error_would_determine_less(tmp_path):
     """On the paper's arm the reversals carry the Coulomb terms; the scheduled friction cuts
     them out and its estimate is less well determined than least squares' (std ratio > 1):
     auto then keeps least squares and says why."""
     log, _ = simulate(SimulateRequest(duration=30.0, rate=62.5, noise=True, velocity=False, seed=5,
                                       trajectory=EXCITATION))
-    path = tmp_path / "log.parquet"
-    write_log(log, path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF, friction_model="scheduled"))
+    result = _identify_log(log, tmp_path, friction_model="scheduled")
     source = result.model_file.source
     assert source["method"] == "least-squares" and source["method_requested"] == "auto"
     assert "scheduled friction" in source["method_reason"] and "less well than least squares" in source["method_reason"]
@@ -253,11 +258,7 @@ def test_auto_keeps_least_squares_when_output_error_does_not_converge(tmp_path, 
     monkeypatch.setattr(output_error, "identify_output_error", lambda *a, **k: real(*a, **{**k, "max_iter": 1}))
     log, _ = simulate(SimulateRequest(duration=20.0, rate=62.5, noise=True, velocity=False, seed=5,
                                       trajectory=EXCITATION))
-    path = tmp_path / "log.parquet"
-    write_log(log, path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF))
+    result = _identify_log(log, tmp_path)
     source = result.model_file.source
     assert source["method"] == "least-squares" and source["method_requested"] == "auto"
     assert "did not converge" in source["method_reason"] and "Maximum_Iterations_Exceeded" in source["method_reason"]
@@ -267,11 +268,7 @@ def test_auto_keeps_least_squares_when_output_error_does_not_converge(tmp_path, 
 def test_explicit_output_error_refines_both_forms(tmp_path):
     log, _ = simulate(SimulateRequest(duration=20.0, rate=62.5, noise=True, velocity=False, seed=5,
                                       trajectory=EXCITATION))
-    path = tmp_path / "log.parquet"
-    write_log(log, path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ExcitationWarning)
-        result = identify(IdentifyRequest(logs=(str(path),), urdf=URDF, method="output-error"))
+    result = _identify_log(log, tmp_path, ExcitationWarning, method="output-error")
     source = result.model_file.source
     assert source["method"] == source["compact_method"] == "output-error"
     assert set(source["output_error"]) == {"rigid", "compact"}

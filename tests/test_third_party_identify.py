@@ -45,6 +45,19 @@ def _identify(request: SimulateRequest, path):
     return log, loop, identify(IdentifyRequest(logs=(str(path),), urdf=UR5, method="least-squares"))
 
 
+def _identify_by_output_error(log, path, **request):
+    """``identify`` (default method: auto) on ``log`` written to ``path``, the excitation
+    warnings on the UR5's poorly determined parameters silenced."""
+    import warnings
+
+    from ident.output_error import ExcitationWarning
+
+    write_log(log, path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExcitationWarning)
+        return identify(IdentifyRequest(logs=(str(path),), urdf=UR5, **request))
+
+
 @pytest.fixture(scope="module")
 def stock(tmp_path_factory):
     return _identify(REQUEST, tmp_path_factory.mktemp("ur5") / "ur5_16ms.parquet")
@@ -122,15 +135,7 @@ def test_output_error_with_scheduled_friction_on_the_ur5_with_friction(with_fric
     of output error far too stiff for RK4 at 16 ms; auto then schedules the Coulomb sign from
     the measured velocity (no stiffness left) and improves on least squares."""
     log, _, _ = with_friction
-    path = tmp_path / "ur5.parquet"
-    write_log(log, path)
-    import warnings
-
-    from ident.output_error import ExcitationWarning
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ExcitationWarning)
-        result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5))
+    result = _identify_by_output_error(log, tmp_path / "ur5.parquet")
     source = result.model_file.source
     assert source["method"] == "output-error" and source["method_requested"] == "auto"
     oe = source["output_error"]["rigid"]
@@ -157,15 +162,7 @@ def test_exponential_step_takes_a_wrist_damped_faster_than_rk4_could(tmp_path):
     request = SimulateRequest(**{**REQUEST.__dict__, "duration": 12.0, **FRICTION,
                                  "viscous": FRICTION["viscous"][:5] + (5.0,)})
     log, _ = simulate(request)
-    path = tmp_path / "ur5_damped.parquet"
-    write_log(log, path)
-    import warnings
-
-    from ident.output_error import ExcitationWarning
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ExcitationWarning)
-        result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5))
+    result = _identify_by_output_error(log, tmp_path / "ur5_damped.parquet")
     source = result.model_file.source
     assert source["method"] == "output-error", source["method_reason"]
     assert source["output_error"]["rigid"]["substeps"] <= 2
@@ -194,15 +191,7 @@ def test_output_error_on_the_ur5_through_identify(tmp_path):
     covariance stays sane on an arm that is unstable open loop (undamped, under gravity),
     so the physically consistent stage keeps the estimate, far better than least squares."""
     log, _ = simulate(SimulateRequest(**{**REQUEST.__dict__, "duration": 20.0, "seed": 4}))
-    path = tmp_path / "ur5.parquet"
-    write_log(log, path)
-    import warnings
-
-    from ident.output_error import ExcitationWarning
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ExcitationWarning)
-        result = identify(IdentifyRequest(logs=(str(path),), urdf=UR5))
+    result = _identify_by_output_error(log, tmp_path / "ur5.parquet")
     assert result.model_file.source["method"] == "output-error"
     t = result.truth
     assert t["base_median_rel_error"] < 0.2 * t["base_median_rel_error_ls"], t
